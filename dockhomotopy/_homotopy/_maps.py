@@ -1,0 +1,95 @@
+"""Homotopy maps rho(alpha, w): the fixed-point map of the paper (eq. 24) and user maps."""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PyTree
+
+
+class AbstractHomotopy(eqx.Module):
+    """A homotopy map rho(alpha, w; a, args) whose zero curve through (0, a) is tracked.
+
+    Subclasses give `__call__`; the Jacobians default to forward-mode autodiff (exact, never
+    finite differences), and subclasses may give cheaper ones.
+    """
+
+    @abc.abstractmethod
+    def __call__(
+        self, alpha: Float[Array, ""], w: Float[Array, " n"], a: Float[Array, " n"], args: Any
+    ) -> Float[Array, " n"]:
+        """rho(alpha, w) for anchor `a`."""
+
+    def target(self, w: Float[Array, " n"], a: Float[Array, " n"], args: Any) -> Float[Array, " n"]:
+        """The map at alpha = 1, whose roots are the answers."""
+        return self(jnp.ones((), w.dtype), w, a, args)
+
+    def value_and_jacobian(
+        self, y: Float[Array, " n1"], a: Float[Array, " n"], args: Any
+    ) -> tuple[Float[Array, " n"], Float[Array, "n n1"]]:
+        """rho at y = (alpha, w) and its n x (n+1) Jacobian."""
+
+        def rho(y):
+            r = self(y[0], y[1:], a, args)
+            return r, r
+
+        jac, value = jax.jacfwd(rho, has_aux=True)(y)
+        return value, jac
+
+    def target_value_and_jacobian(
+        self, w: Float[Array, " n"], a: Float[Array, " n"], args: Any
+    ) -> tuple[Float[Array, " n"], Float[Array, "n n"]]:
+        """F(w) = rho(1, w) and its square Jacobian."""
+
+        def f(w):
+            r = self.target(w, a, args)
+            return r, r
+
+        jac, value = jax.jacfwd(f, has_aux=True)(w)
+        return value, jac
+
+
+class FixedPointHomotopy(AbstractHomotopy):
+    """The probability-one fixed-point map of the paper's eq. (24),
+
+        rho_a(alpha, w) = alpha F(w) + (1 - alpha)(w - a),
+
+    where `fn(w, args)` returns F(w) with the shape of `w`.
+    """
+
+    fn: Callable[[Float[Array, " n"], PyTree], Float[Array, " n"]]
+
+    def __call__(self, alpha, w, a, args):
+        return alpha * self.fn(w, args) + (1 - alpha) * (w - a)
+
+    def target(self, w, a, args):
+        return self.fn(w, args)
+
+    def value_and_jacobian(self, y, a, args):
+        # One jacfwd of F (n tangents) gives all of D rho; the alpha column is F - (w - a).
+        alpha, w = y[0], y[1:]
+        f_w, jac_w = self.target_value_and_jacobian(w, a, args)
+        value = alpha * f_w + (1 - alpha) * (w - a)
+        eye = jnp.eye(w.shape[0], dtype=w.dtype)
+        jac = jnp.concatenate(
+            [(f_w - (w - a))[:, None], alpha * jac_w + (1 - alpha) * eye], axis=1
+        )
+        return value, jac
+
+
+class CustomHomotopy(AbstractHomotopy):
+    """A user map `rho(alpha, w, args)`, tracked from (0, a) as in HOMPACK's curve-tracking
+    mode. The caller is responsible for rho(0, a, args) = 0; answers are roots of
+    rho(1, ., args).
+    """
+
+    rho: Callable[[Float[Array, ""], Float[Array, " n"], PyTree], Float[Array, " n"]]
+
+    def __call__(self, alpha, w, a, args):
+        del a
+        return self.rho(alpha, w, args)

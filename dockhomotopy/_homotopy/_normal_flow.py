@@ -1,0 +1,466 @@
+"""The HOMPACK-style normal-flow curve tracker (after HOMPACK90's FIXPNF / STEPNF / TANGNF).
+
+One step: a Hermite cubic predictor from the last two points and tangents (linear on the
+first step), then minimum-norm Newton corrector iterations, each of which factorises the
+n x (n+1) Jacobian once and gets from it both the Newton step and the unit tangent. Step
+sizes follow HOMPACK's ideal contraction / residual / distance ratios; a failed corrector
+halves the step. The tangent's orientation is carried by continuity, so alpha may decrease
+and increase freely along the curve.
+
+The solver follows the optimistix loop: `init`, `step`, `terminate`, `postprocess`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from ._endgame import land_on_one
+from ._interpolation import hermite
+from ._linalg import newton_and_tangent
+from ._maps import AbstractHomotopy
+from ._results import RESULTS, Curve, TrackResult
+
+
+class NormalFlowState(eqx.Module):
+    """The tracker's state: arrays only, so it rides through `lax.while_loop` as it is."""
+
+    y: Float[Array, " n1"]
+    yp: Float[Array, " n1"]
+    yold: Float[Array, " n1"]
+    ypold: Float[Array, " n1"]
+    y0: Float[Array, " n1"]
+    yp0: Float[Array, " n1"]
+    s: Float[Array, ""]
+    hold: Float[Array, ""]
+    h: Float[Array, ""]
+    tol_scale: Float[Array, ""]
+    first: Bool[Array, ""]
+    done: Bool[Array, ""]
+    crossed: Bool[Array, ""]
+    result: RESULTS
+    restarts_left: Int[Array, ""]
+    restarts: Int[Array, ""]
+    num_iter: Int[Array, ""]
+    num_steps: Int[Array, ""]
+    num_rejected: Int[Array, ""]
+    num_jac: Int[Array, ""]
+    rec_s: Float[Array, " R"]
+    rec_y: Float[Array, "R n1"]
+    rec_count: Int[Array, ""]
+
+
+class _Corrector(eqx.Module):
+    z: Float[Array, " n1"]
+    t: Float[Array, " n1"]
+    z1: Float[Array, " n1"]
+    k: Int[Array, ""]
+    converged: Bool[Array, ""]
+    failed: Bool[Array, ""]
+    failure: RESULTS
+    dz_prev: Float[Array, ""]
+    dz0: Float[Array, ""]
+    dz1: Float[Array, ""]
+    r0: Float[Array, ""]
+    r1: Float[Array, ""]
+
+
+def _ratio(num, den):
+    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
+
+
+class NormalFlow(eqx.Module):
+    """Normal-flow tracking of the zero curve of a homotopy map, HOMPACK90's FIXPNF.
+
+    All options are fields; the defaults follow HOMPACK's (its SSPAR defaults for the step
+    size control).
+
+    **Arguments:**
+
+    - `rtol`, `atol`: curve-tracking tolerances (HOMPACK's ARCRE, ARCAE): a corrector has
+        converged when its Newton step is at most `rtol * ||z|| + atol`.
+    - `answer_rtol`, `answer_atol`: end-game tolerances (ANSRE, ANSAE) on the last Newton step
+        at alpha = 1.
+    - `residual_tol`: largest ||F(w)||_2 at the answer for `success`.
+    - `max_steps`: budget of step attempts (accepted or rejected).
+    - `max_corrector_iters`: Newton iterations per step before the step is halved.
+    - `h0`, `hmin`, `hmax`: first, smallest and largest step (in arc length).
+    - `bmin`, `bmax`: bounds on the factor by which one step may change the next.
+    - `lideal`, `rideal`, `dideal`: ideal contraction, residual and distance ratios of the
+        first two corrector iterations; `p` the exponent of the step-size law.
+    - `max_turn`: the largest angle (radians) between consecutive tangents; a sharper turn
+        rejects the step and halves it. Past half of it, the next step is corrected to 10x
+        tighter tolerances.
+    - `max_norm`: bound on ||w|| past which the curve is declared to run off to infinity.
+    - `rank_tol`: a factorisation whose smallest/largest pivot ratio falls below this has
+        lost rank.
+    - `restarts`: how many times a lost curve (alpha < 0) is restarted from (0, a) with 10x
+        tighter tracking tolerances, as HOMPACK advises.
+    - `record`: size of the buffer of accepted points kept for plotting (0: none).
+    - `linear_solver`: "lu" (augmented-matrix Gaussian elimination, vectorised; the default)
+        or "qr" (HOMPACK's QR of the transposed Jacobian). Both are exact.
+    - `endgame_iters`: Newton iterations allowed at alpha = 1.
+    """
+
+    rtol: float = 1e-4
+    atol: float = 1e-4
+    answer_rtol: float = 1e-10
+    answer_atol: float = 1e-10
+    residual_tol: float = 1e-10
+    max_steps: int = 1000
+    max_corrector_iters: int = 4
+    h0: float = 0.1
+    hmin: float = 1e-10
+    hmax: float = 1.0
+    bmin: float = 0.1
+    bmax: float = 3.0
+    lideal: float = 0.1
+    rideal: float = 0.01
+    dideal: float = 0.01
+    p: float = 2.0
+    max_turn: float = math.pi / 3
+    max_norm: float = 1e4
+    rank_tol: float = 1e-13
+    restarts: int = 0
+    record: int = 0
+    linear_solver: str = eqx.field(static=True, default="lu")
+    endgame_iters: int = 8
+
+    def __check_init__(self):
+        positive = dict(
+            rtol=self.rtol,
+            atol=self.atol,
+            answer_rtol=self.answer_rtol,
+            answer_atol=self.answer_atol,
+            residual_tol=self.residual_tol,
+            h0=self.h0,
+            hmin=self.hmin,
+            hmax=self.hmax,
+            lideal=self.lideal,
+            rideal=self.rideal,
+            dideal=self.dideal,
+            p=self.p,
+            max_norm=self.max_norm,
+            max_turn=self.max_turn,
+        )
+        for name, value in positive.items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"NormalFlow: `{name}` must be a finite number > 0, got {value!r}")
+        if not self.hmin <= self.h0 <= self.hmax:
+            raise ValueError(
+                f"NormalFlow: need hmin <= h0 <= hmax, got {self.hmin}, {self.h0}, {self.hmax}"
+            )
+        if not 0 < self.bmin < 1 < self.bmax:
+            raise ValueError(f"NormalFlow: need 0 < bmin < 1 < bmax, got {self.bmin}, {self.bmax}")
+        if self.max_turn > math.pi:
+            raise ValueError(f"NormalFlow: `max_turn` is an angle in (0, pi], got {self.max_turn}")
+        for name in ("max_steps", "max_corrector_iters", "endgame_iters"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"NormalFlow: `{name}` must be an integer >= 1, got {value!r}")
+        for name in ("restarts", "record"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 0):
+                raise ValueError(f"NormalFlow: `{name}` must be an integer >= 0, got {value!r}")
+        if self.linear_solver not in ("lu", "qr"):
+            raise ValueError(
+                f"NormalFlow: `linear_solver` must be 'lu' or 'qr', got {self.linear_solver!r}"
+            )
+
+    # -- the loop ---------------------------------------------------------------------
+
+    def init(self, homotopy: AbstractHomotopy, a: Float[Array, " n"], args: Any) -> NormalFlowState:
+        """The start (0, a) and its tangent, oriented so that alpha increases."""
+        dtype = a.dtype
+        n1 = a.shape[0] + 1
+        y = jnp.concatenate([jnp.zeros((1,), dtype), a])
+        e_alpha = jnp.zeros((n1,), dtype).at[0].set(1.0)
+        r, jac = homotopy.value_and_jacobian(y, a, args)
+        nt = newton_and_tangent(jac, r, e_alpha, self.linear_solver)
+        finite = jnp.all(jnp.isfinite(jac)) & jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(y))
+        singular = ~(nt.rcond >= self.rank_tol)
+        result = RESULTS.where(
+            ~finite,
+            RESULTS.nonfinite,
+            RESULTS.where(singular, RESULTS.singular_jacobian, RESULTS.successful),
+        )
+        yp = jnp.where(finite, nt.tangent, e_alpha)
+        zero = jnp.zeros((), dtype)
+        izero = jnp.zeros((), jnp.int32)
+        rec_s = jnp.full((self.record,), jnp.nan, dtype)
+        rec_y = jnp.full((self.record, n1), jnp.nan, dtype)
+        if self.record > 0:
+            rec_s = rec_s.at[0].set(0.0)
+            rec_y = rec_y.at[0].set(y)
+        return NormalFlowState(
+            y=y,
+            yp=yp,
+            yold=y,
+            ypold=yp,
+            y0=y,
+            yp0=yp,
+            s=zero,
+            hold=zero,
+            h=jnp.asarray(self.h0, dtype),
+            tol_scale=jnp.ones((), dtype),
+            first=jnp.array(True),
+            done=~finite | singular,
+            crossed=jnp.array(False),
+            result=result,
+            restarts_left=jnp.asarray(self.restarts, jnp.int32),
+            restarts=izero,
+            num_iter=izero,
+            num_steps=izero,
+            num_rejected=izero,
+            num_jac=jnp.ones((), jnp.int32),
+            rec_s=rec_s,
+            rec_y=rec_y,
+            rec_count=jnp.asarray(min(self.record, 1), jnp.int32),
+        )
+
+    def terminate(self, state: NormalFlowState) -> Bool[Array, ""]:
+        """True once the path has ended or spent its step budget."""
+        return state.done | (state.num_iter >= self.max_steps)
+
+    def _correct(self, homotopy, a, args, state, z0):
+        dtype = z0.dtype
+        rtol = state.tol_scale * self.rtol * 10.0 ** (-state.restarts.astype(dtype))
+        atol = state.tol_scale * self.atol * 10.0 ** (-state.restarts.astype(dtype))
+        inf = jnp.asarray(jnp.inf, dtype)
+        zero = jnp.zeros((), dtype)
+
+        def cond(c):
+            return (c.k < self.max_corrector_iters) & ~c.converged & ~c.failed
+
+        def body(c):
+            r, jac = homotopy.value_and_jacobian(c.z, a, args)
+            nt = newton_and_tangent(jac, r, state.yp, self.linear_solver)
+            z_new = c.z - nt.step
+            dz = jnp.linalg.norm(nt.step)
+            rn = jnp.linalg.norm(r)
+            finite = jnp.all(jnp.isfinite(jac)) & jnp.all(jnp.isfinite(r))
+            finite = finite & jnp.all(jnp.isfinite(z_new))
+            singular = ~(nt.rcond >= self.rank_tol)
+            growing = (c.k >= 1) & (dz > c.dz_prev)
+            failed = ~finite | singular | growing
+            failure = RESULTS.where(
+                ~finite,
+                RESULTS.nonfinite,
+                RESULTS.where(singular, RESULTS.singular_jacobian, RESULTS.corrector_failed),
+            )
+            converged = ~failed & (dz <= rtol * jnp.linalg.norm(z_new) + atol)
+            first, second = c.k == 0, c.k == 1
+            return _Corrector(
+                z=jnp.where(failed, c.z, z_new),
+                t=jnp.where(failed, c.t, nt.tangent),
+                z1=jnp.where(first, z_new, c.z1),
+                k=c.k + 1,
+                converged=converged,
+                failed=failed,
+                failure=failure,
+                dz_prev=dz,
+                dz0=jnp.where(first, dz, c.dz0),
+                dz1=jnp.where(second, dz, c.dz1),
+                r0=jnp.where(first, rn, c.r0),
+                r1=jnp.where(second, rn, c.r1),
+            )
+
+        c0 = _Corrector(
+            z=z0,
+            t=state.yp,
+            z1=z0,
+            k=jnp.zeros((), jnp.int32),
+            converged=jnp.array(False),
+            failed=jnp.array(False),
+            failure=RESULTS.corrector_failed,
+            dz_prev=inf,
+            dz0=zero,
+            dz1=zero,
+            r0=zero,
+            r1=zero,
+        )
+        return jax.lax.while_loop(cond, body, c0)
+
+    def _next_step_size(self, state, c, z0):
+        h = state.h
+        contraction = _ratio(c.dz1, c.dz0) / self.lideal
+        residual = _ratio(c.r1, c.r0) / self.rideal
+        distance = _ratio(jnp.linalg.norm(c.z1 - c.z), jnp.linalg.norm(z0 - c.z)) / self.dideal
+        worst = jnp.maximum(jnp.maximum(contraction, residual), distance)
+        grow = jnp.where(worst > 0, (1.0 / jnp.where(worst > 0, worst, 1.0)) ** (1 / self.p), self.bmax)
+        factor = jnp.where(c.k >= 2, grow, self.bmax)
+        factor = jnp.clip(factor, self.bmin, self.bmax)
+        return jnp.clip(h * factor, self.hmin, self.hmax)
+
+    def step(
+        self, homotopy: AbstractHomotopy, a: Float[Array, " n"], args: Any, state: NormalFlowState
+    ) -> NormalFlowState:
+        """One predictor-corrector attempt: accepted (the curve advances) or rejected (the step
+        is halved)."""
+        linear = state.y + state.h * state.yp
+        cubic, _ = hermite(
+            state.s - state.hold, state.yold, state.ypold, state.s, state.y, state.yp,
+            state.s + state.h,
+        )
+        z0 = jnp.where(state.first, linear, cubic)
+        c = self._correct(homotopy, a, args, state, z0)
+
+        cos_turn = jnp.dot(c.t, state.yp)
+        turn_ok = cos_turn >= math.cos(self.max_turn)
+        accept = c.converged & turn_ok
+
+        # Accepted: advance along the curve.
+        z, t = c.z, c.t
+        hold = jnp.linalg.norm(z - state.y)
+        s_new = state.s + hold
+        h_next = self._next_step_size(state, c, z0)
+        lam = z[0]
+        crossed = accept & (lam >= 1)
+        lost = accept & (lam < 0)
+        diverged = accept & ~crossed & (jnp.linalg.norm(z[1:]) > self.max_norm)
+        restart = lost & (state.restarts_left > 0)
+
+        # Rejected: halve the step; below hmin the path has failed.
+        h_half = 0.5 * state.h
+        exhausted = ~accept & (h_half < self.hmin)
+        failure = RESULTS.where(c.failed, c.failure, RESULTS.corrector_failed)
+
+        y = jnp.where(accept, z, state.y)
+        yp = jnp.where(accept, t, state.yp)
+        yold = jnp.where(accept, state.y, state.yold)
+        ypold = jnp.where(accept, state.yp, state.ypold)
+        s = jnp.where(accept, s_new, state.s)
+        hold_ = jnp.where(accept, hold, state.hold)
+        h = jnp.where(accept, h_next, h_half)
+        tight = jnp.where(cos_turn < math.cos(0.5 * self.max_turn), 0.1, 1.0)
+        tol_scale = jnp.where(accept, tight, state.tol_scale)
+        first = state.first & ~accept
+
+        result = RESULTS.where(
+            exhausted,
+            failure,
+            RESULTS.where(
+                lost & ~restart,
+                RESULTS.lost,
+                RESULTS.where(diverged, RESULTS.diverged, state.result),
+            ),
+        )
+        done = exhausted | (lost & ~restart) | diverged | crossed
+
+        rec_s, rec_y, rec_count = state.rec_s, state.rec_y, state.rec_count
+        if self.record > 0:
+            write = accept & (rec_count < self.record)
+            slot = jnp.minimum(rec_count, self.record - 1)
+            rec_s = jnp.where(write, rec_s.at[slot].set(s_new), rec_s)
+            rec_y = jnp.where(write, rec_y.at[slot].set(z), rec_y)
+            rec_count = rec_count + write.astype(jnp.int32)
+
+        new = NormalFlowState(
+            y=y,
+            yp=yp,
+            yold=yold,
+            ypold=ypold,
+            y0=state.y0,
+            yp0=state.yp0,
+            s=s,
+            hold=hold_,
+            h=h,
+            tol_scale=tol_scale,
+            first=first,
+            done=done,
+            crossed=crossed,
+            result=result,
+            restarts_left=state.restarts_left - restart.astype(jnp.int32),
+            restarts=state.restarts + restart.astype(jnp.int32),
+            num_iter=state.num_iter + 1,
+            num_steps=state.num_steps + accept.astype(jnp.int32),
+            num_rejected=state.num_rejected + (~accept).astype(jnp.int32),
+            num_jac=state.num_jac + c.k,
+            rec_s=rec_s,
+            rec_y=rec_y,
+            rec_count=rec_count,
+        )
+        return jax.lax.cond(restart, lambda: self._restart(new), lambda: new)
+
+    def _restart(self, state: NormalFlowState) -> NormalFlowState:
+        # Back to (0, a); `restarts` (already counted) tightens the tolerances tenfold.
+        dtype = state.y.dtype
+        rec_s, rec_y = state.rec_s, state.rec_y
+        if self.record > 0:
+            rec_s = jnp.full_like(rec_s, jnp.nan).at[0].set(0.0)
+            rec_y = jnp.full_like(rec_y, jnp.nan).at[0].set(state.y0)
+        return eqx.tree_at(
+            lambda st: (
+                st.y, st.yp, st.yold, st.ypold, st.s, st.hold, st.h, st.first, st.tol_scale,
+                st.rec_s, st.rec_y, st.rec_count,
+            ),
+            state,
+            (
+                state.y0, state.yp0, state.y0, state.yp0, jnp.zeros((), dtype),
+                jnp.zeros((), dtype), jnp.asarray(self.h0, dtype), jnp.array(True),
+                jnp.ones((), dtype), rec_s, rec_y, jnp.asarray(min(self.record, 1), jnp.int32),
+            ),
+        )
+
+    def postprocess(
+        self, homotopy: AbstractHomotopy, a: Float[Array, " n"], args: Any, state: NormalFlowState
+    ) -> TrackResult:
+        """The end game on paths that crossed alpha = 1, then the verified result."""
+        landing = land_on_one(
+            homotopy,
+            a,
+            args,
+            crossed=state.crossed,
+            s0=state.s - state.hold,
+            y0=state.yold,
+            yp0=state.ypold,
+            s1=state.s,
+            y1=state.y,
+            yp1=state.yp,
+            rtol=self.answer_rtol,
+            atol=self.answer_atol,
+            max_iters=self.endgame_iters,
+            method=self.linear_solver,
+        )
+        crossed = state.crossed
+        ok = crossed & landing.converged & (landing.residual <= self.residual_tol)
+        w = landing.w
+        lam = jnp.where(crossed, jnp.ones_like(state.y[0]), state.y[0])
+        residual = landing.residual
+        budget = ~state.done
+        result = RESULTS.where(
+            ok,
+            RESULTS.successful,
+            RESULTS.where(
+                crossed,
+                RESULTS.where(landing.finite, RESULTS.endgame_failed, RESULTS.nonfinite),
+                RESULTS.where(budget, RESULTS.max_steps_reached, state.result),
+            ),
+        )
+        arclength = jnp.where(crossed, state.s - state.hold + landing.last_chord, state.s)
+        curve = None
+        if self.record > 0:
+            write = crossed & (state.rec_count < self.record)
+            slot = jnp.minimum(state.rec_count, self.record - 1)
+            y_end = jnp.concatenate([jnp.ones((1,), w.dtype), w])
+            rec_s = jnp.where(write, state.rec_s.at[slot].set(arclength), state.rec_s)
+            rec_y = jnp.where(write, state.rec_y.at[slot].set(y_end), state.rec_y)
+            curve = Curve(rec_s, rec_y, state.rec_count + write.astype(jnp.int32))
+        return TrackResult(
+            w=w,
+            lam=lam,
+            success=ok,
+            result=result,
+            residual=residual,
+            arclength=arclength,
+            num_steps=state.num_steps,
+            num_rejected=state.num_rejected,
+            num_jac=state.num_jac + jnp.where(crossed, landing.num_jac, 0),
+            restarts=state.restarts,
+            curve=curve,
+        )

@@ -1,0 +1,162 @@
+"""`track`: one zero curve from (0, a) to alpha = 1, and the checks on what goes in."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, PyTree
+
+from ._implicit import implicit_root, stop_gradient_arrays
+from ._maps import AbstractHomotopy, FixedPointHomotopy
+from ._normal_flow import NormalFlow
+from ._results import TrackResult
+
+
+def as_solver(options: NormalFlow | dict | None) -> NormalFlow:
+    """`options` as a `NormalFlow`: None gives the defaults, a dict its fields."""
+    if options is None:
+        return NormalFlow()
+    if isinstance(options, NormalFlow):
+        return options
+    if isinstance(options, dict):
+        return NormalFlow(**options)
+    raise TypeError(
+        f"`options` must be a NormalFlow, a dict of its fields, or None; got {type(options)}"
+    )
+
+
+def as_homotopy(fn, homotopy: AbstractHomotopy | None) -> AbstractHomotopy:
+    if homotopy is None:
+        if fn is None or not callable(fn):
+            raise TypeError("`fn` must be a callable fn(w, args) -> F(w) (or pass `homotopy=`)")
+        return FixedPointHomotopy(fn)
+    if not isinstance(homotopy, AbstractHomotopy):
+        raise TypeError(f"`homotopy` must be an AbstractHomotopy, got {type(homotopy)}")
+    return homotopy
+
+
+def check_x64():
+    if not jax.config.read("jax_enable_x64"):
+        raise RuntimeError(
+            "dockhomotopy needs float64: jax_enable_x64 was switched off after import. "
+            'Call jax.config.update("jax_enable_x64", True).'
+        )
+
+
+def as_anchors(a: ArrayLike, ndim: int, name: str) -> Array:
+    """Anchors as float64 with the given rank; non-finite concrete anchors are an error."""
+    check_x64()
+    if not isinstance(a, jax.core.Tracer):
+        a = np.asarray(a)
+        if a.dtype == object or not (
+            np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)
+        ):
+            raise TypeError(f"`{name}` must be a real array, got dtype {a.dtype}")
+    if jnp.issubdtype(a.dtype, jnp.complexfloating):
+        raise TypeError(f"`{name}` must be real, got dtype {a.dtype}")
+    shape = "(n,)" if ndim == 1 else "(N, n)"
+    if a.ndim != ndim or a.shape[-1] < 1 or (ndim == 2 and a.shape[0] < 1):
+        raise ValueError(f"`{name}` must have shape {shape}, got shape {tuple(a.shape)}")
+    # float32 (or integer) anchors are promoted: the tracker always works in float64.
+    a = jnp.asarray(a, jnp.float64)
+    if not isinstance(a, jax.core.Tracer):
+        bad = np.argwhere(~np.isfinite(np.asarray(a)))
+        if bad.size:
+            where = ", ".join(str(tuple(int(i) for i in b)) for b in bad[:5])
+            raise ValueError(f"`{name}` has non-finite entries (NaN or inf) at index {where}")
+    return a
+
+
+def check_map(homotopy: AbstractHomotopy, a: Array, args: Any):
+    """The map must send an (n,) float64 `w` to an (n,) float64 residual."""
+    n = a.shape[-1]
+    w = jax.ShapeDtypeStruct((n,), jnp.float64)
+    out = jax.eval_shape(lambda w: homotopy.target(w, w, args), w)
+    alpha_out = jax.eval_shape(lambda w: homotopy(jnp.zeros(()), w, w, args), w)
+    for label, o in (("F(w)", out), ("rho(alpha, w)", alpha_out)):
+        if not isinstance(o, jax.ShapeDtypeStruct):
+            raise TypeError(f"{label} must return a single array, got {type(o)}")
+        if o.shape != (n,):
+            raise ValueError(
+                f"{label} must return shape ({n},) to match w, got shape {tuple(o.shape)}"
+            )
+        if o.dtype != jnp.float64:
+            raise TypeError(
+                f"{label} returned dtype {o.dtype}; it must compute in float64 (an answer "
+                "checked to 1e-10 needs it)"
+            )
+
+
+def check_options(solver: NormalFlow):
+    if not math.isfinite(solver.max_norm):
+        raise ValueError("NormalFlow: `max_norm` must be finite")
+
+
+def run_one(solver: NormalFlow, homotopy: AbstractHomotopy, a: Array, args: Any) -> TrackResult:
+    """init / step / terminate / postprocess for one anchor (traceable; vmaps)."""
+    hom = stop_gradient_arrays(homotopy)
+    args_nd = stop_gradient_arrays(args)
+    state = solver.init(hom, a, args_nd)
+    state = jax.lax.while_loop(
+        lambda st: ~solver.terminate(st), lambda st: solver.step(hom, a, args_nd, st), state
+    )
+    result = solver.postprocess(hom, a, args_nd, state)
+    return with_implicit_derivative(result, homotopy, a, args)
+
+
+def with_implicit_derivative(result: TrackResult, homotopy, a, args) -> TrackResult:
+    w = implicit_root(jax.lax.stop_gradient(result.w), a, args, homotopy=homotopy)
+    return eqx.tree_at(lambda r: r.w, result, w)
+
+
+_run_one_jit = eqx.filter_jit(run_one)
+
+
+def track(
+    fn: Callable[[Float[Array, " n"], PyTree], Float[Array, " n"]] | None,
+    a: Float[ArrayLike, " n"],
+    args: PyTree = None,
+    *,
+    options: NormalFlow | dict | None = None,
+    homotopy: AbstractHomotopy | None = None,
+) -> TrackResult:
+    """Solves F(w) = 0 by tracking the zero curve of the homotopy map from (0, a) to alpha = 1.
+
+    By default the map is the paper's probability-one fixed-point homotopy
+    rho_a(alpha, w) = alpha F(w) + (1 - alpha)(w - a), whose curve from (0, a) reaches a root
+    for almost every anchor `a` (or runs off to infinity).
+
+    Works under `jax.jit` and `jax.vmap`; one compilation serves every anchor and every value
+    of `args` with the same shapes. The answer `w` can be differentiated with respect to
+    `args` (implicit function theorem at the root).
+
+    **Arguments:**
+
+    - `fn`: `fn(w, args) -> F(w)`, `Float[Array, "n"] -> Float[Array, "n"]`, in float64.
+    - `a`: `Float[Array, "n"]` the anchor, the start of the curve at alpha = 0.
+    - `args`: any pytree passed through to `fn`.
+    - `options`: a `NormalFlow` (or a dict of its fields) holding the tracking options.
+    - `homotopy`: another map to track instead, e.g. `CustomHomotopy(rho)` with
+        `rho(alpha, w, args)`; then `fn` may be None.
+
+    **Returns:**
+
+    A `TrackResult` with `w` (n), `lam`, `success`, `result` (a `RESULTS` code), `residual`,
+    `arclength`, `num_steps`, `num_jac`, and the recorded `curve` if asked for.
+
+    **Raises** (outside jit only): `ValueError`/`TypeError` for an anchor that is not 1-D or
+    not finite, a map whose output has the wrong shape or dtype, or nonsensical options.
+    Failures along the curve never raise: they come back as `result` codes.
+    """
+    solver = as_solver(options)
+    check_options(solver)
+    hom = as_homotopy(fn, homotopy)
+    a = as_anchors(a, 1, "a")
+    check_map(hom, a, args)
+    return _run_one_jit(solver, hom, a, args)

@@ -1,0 +1,523 @@
+"""The docking problem's shooting residual F(w) (Problems 1 and 2, eqs. 13 and 21)."""
+
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, PyTree, Scalar
+
+from .._robots import AbstractRobot
+from .._targets import AbstractTarget, as_target
+from ._euler_lagrange import AbstractLagrangian, EulerLagrange, SquaredSpeed, as_lagrangian
+from ._shooting import Shooting
+
+
+class Unknowns(NamedTuple):
+    """The parts of the unknown vector w = (q̇(0), d, e, t_f).
+
+    `e` is empty for Problem 1.
+    """
+
+    qdot0: Float[Array, " n"]
+    d: Float[Array, " m"]
+    e: Float[Array, " mv"]
+    t_f: Scalar
+
+
+class Endpoint(NamedTuple):
+    """The end of an extremal: q(t_f), q̇(t_f), t_f, the cost ∫φ dt, and solve success."""
+
+    q_f: Float[Array, " n"]
+    qdot_f: Float[Array, " n"]
+    t_f: Scalar
+    cost: Scalar
+    ok: Bool[Array, ""]
+
+
+class Trajectory(NamedTuple):
+    """An extremal sampled on a time grid.
+
+    Fields `ts` (T,), `q` (T, n), `qdot` (T, n), `r` (T, r): the end-effector vector
+    f(q(t)), and `cost` (T,): the cost accumulated up to each time.
+    """
+
+    ts: Float[Array, " T"]
+    q: Float[Array, "T n"]
+    qdot: Float[Array, "T n"]
+    r: Float[Array, "T r"]
+    cost: Float[Array, " T"]
+
+
+def _check_indices(name: str, indices, num_outputs: int, what: str) -> tuple[int, ...]:
+    indices = tuple(int(i) for i in indices)
+    for i in indices:
+        if not 0 <= i < num_outputs:
+            raise ValueError(
+                f"{name}: {what} index {i} is out of range for an end-effector vector of "
+                f"length {num_outputs}."
+            )
+    if len(set(indices)) != len(indices):
+        raise ValueError(f"{name}: {what} indices {indices} contain repeats.")
+    return indices
+
+
+class DockingProblem(eqx.Module):
+    """The paper's docking problem as a residual F(w) whose roots are the extremals.
+
+    A robot with kinematics r = f(q) starts at q(0) = C₀ and must meet a moving target
+    r_t(t) at a free final time t_f while minimising L = ∫₀^{t_f} φ(q, q̇) dt. The
+    extremals solve the Euler–Lagrange equations (eq. 13a); shooting parametrises them by
+    q̇(0), and the endpoint conditions become a square system F(w) = 0.
+
+    **Problem 1** (`kind=1`, eq. 13): the matched components of the pose agree,
+    F(q_f, t_f) = f(q_f) − r_t(t_f) = 0 on the indices `match` (m of them). The unknowns
+    are w = (q̇(0), d, t_f), n + m + 1 of them, and the residual is, in this order,
+
+    1. stationarity, n equations: ∂φ/∂q̇|_f − Σⱼ dⱼ ∂Fⱼ/∂q_f;
+    2. terminal conditions, m equations: f(q_f) − r_t(t_f) on `match`;
+    3. transversality, 1 equation: (φ − ∂φ/∂q̇ q̇)|_f − Σⱼ dⱼ ∂Fⱼ/∂t_f.
+
+    Rows 1 and 3 are the components of g − Σⱼ dⱼ uⱼ (eqs. 7, 11, 12). Equation i is
+    paired with unknown i: the fixed-point homotopy α F(w) + (1 − α)(w − a) then keeps its
+    curves bounded (stationarity with q̇(0), conditions with their multipliers,
+    transversality with t_f); other pairings send the curves to infinity near α = 1/2.
+
+    **Problem 2** (`kind=2`, eqs. 15–21, soft docking): in addition the matched
+    components of the velocity agree, G = J(q_f) q̇_f − ṙ_t(t_f) = 0 on the indices
+    `match_velocity` (default: `match`). The unknowns are w = (q̇(0), d, e, t_f) and the
+    residual is stationarity (n), F (m), G (m_v), transversality (1), where now
+    g = Σⱼ dⱼ uⱼ + Σⱼ eⱼ vⱼ and vⱼ is the gradient of Hⱼ(q_f, t_f) = [J(q_f) p(q_f, t_f) −
+    ṙ_t(t_f)]ⱼ (eqs. 17–19). The relation q̇_f = p(q_f, t_f) is obtained in general from
+    the flow map (p₁, p₂) of eq. 16 and its forward-mode derivatives,
+
+        ∂p/∂q_f = ∂p₂/∂q̇₀ (∂p₁/∂q̇₀)⁻¹,   ∂p/∂t_f = ∂p₂/∂t_f − ∂p/∂q_f ∂p₁/∂t_f,
+
+    so it works for any φ, not only where p is explicit. Along the shooting family
+    q̇_f = p(q_f, t_f) holds identically, so H = G there: the residual uses G for the
+    velocity conditions (no inverse needed) and H only for the gradients vⱼ.
+
+    !!! warning "Problem 2 is optimal only among extremals"
+
+        With φ = φ(q, q̇), a motion that follows the Problem 1 extremal and changes its
+        velocity in a short final interval meets the velocity conditions at a cost
+        arbitrarily close to the Problem 1 optimum. So the infimum of Problem 2 over all
+        motions is the Problem 1 value and is not attained; a Problem 2 root is optimal
+        only among the extremals of eq. 16, whose end velocity is fixed by their endpoint.
+
+    When m = n + 1 (Problem 1) or m + m_v = n + 1 (Problem 2) the problem is *trivial*:
+    the terminal conditions alone fix (q_f, t_f); see
+    [`dockhomotopy.TrivialDockingProblem`][]. The residual here is still square and
+    valid there as long as the constraint gradients are independent; see
+    [`dockhomotopy.terminal_rank`][] for when they are not (the paper's Example 2).
+
+    The initial configuration C₀ is read from `args[initial_key]`, the link lengths and
+    target parameters from wherever the robot and target read them, so one compiled
+    residual serves many targets (vmap over `args`).
+
+    **Fields:**
+
+    - `robot`: the kinematics f(q).
+    - `target`: the target motion r_t(t, args) (a function is wrapped).
+    - `lagrangian`: the running cost φ(q, q̇, args) (a function is wrapped); default
+        φ = q̇ᵀq̇.
+    - `kind`: 1 or 2.
+    - `match`: indices of the pose components that must agree.
+    - `match_velocity`: indices of the velocity components that must agree (Problem 2).
+    - `shooting`: the integration options.
+    - `initial_key`: the key of C₀ in `args`.
+    """
+
+    robot: AbstractRobot
+    target: AbstractTarget
+    lagrangian: AbstractLagrangian
+    kind: int = eqx.field(static=True)
+    match: tuple[int, ...] = eqx.field(static=True)
+    match_velocity: tuple[int, ...] = eqx.field(static=True)
+    shooting: Shooting
+    initial_key: str = eqx.field(static=True)
+
+    def __init__(
+        self,
+        robot: AbstractRobot,
+        target,
+        lagrangian=SquaredSpeed(),
+        *,
+        kind: int = 1,
+        match=None,
+        match_velocity=None,
+        shooting: Shooting = Shooting(),
+        initial_key: str = "C0",
+    ):
+        name = f"DockingProblem (Problem {kind})"
+        if kind not in (1, 2):
+            raise ValueError(f"DockingProblem: kind must be 1 or 2, got {kind!r}.")
+        num_outputs = robot.num_outputs
+        n = robot.num_coordinates
+        if match is None:
+            match = tuple(range(num_outputs))
+        match = _check_indices(name, match, num_outputs, "match")
+        if kind == 1:
+            if match_velocity:
+                raise ValueError(
+                    f"{name}: match_velocity={match_velocity} given, but velocity "
+                    "conditions belong to Problem 2 (kind=2)."
+                )
+            match_velocity = ()
+        elif match_velocity is None:
+            match_velocity = match
+        match_velocity = _check_indices(name, match_velocity, num_outputs, "match_velocity")
+        m, mv = len(match), len(match_velocity)
+        if m == 0:
+            raise ValueError(f"{name}: at least one pose component must be matched.")
+        if kind == 1 and m > n + 1:
+            raise ValueError(
+                f"{name}: m = {m} terminal conditions exceed n + 1 = {n + 1} "
+                f"(n = {n} coordinates and t_f); no solutions exist for m > n + 1."
+            )
+        if kind == 2 and m + mv > n + 1:
+            raise ValueError(
+                f"{name}: {m} pose and {mv} velocity conditions exceed n + 1 = {n + 1} "
+                f"(n = {n} coordinates and t_f); Problem 2 needs 2m ≤ n + 1."
+            )
+        self.robot = robot
+        self.target = as_target(target)
+        self.lagrangian = as_lagrangian(lagrangian)
+        self.kind = kind
+        self.match = match
+        self.match_velocity = match_velocity
+        self.shooting = shooting
+        self.initial_key = initial_key
+
+    # ------------------------------------------------------------------ sizes, names
+
+    @property
+    def num_coordinates(self) -> int:
+        """n, the number of configuration coordinates."""
+        return self.robot.num_coordinates
+
+    @property
+    def num_conditions(self) -> int:
+        """The number of terminal conditions, m (Problem 1) or m + m_v (Problem 2)."""
+        return len(self.match) + len(self.match_velocity)
+
+    @property
+    def num_unknowns(self) -> int:
+        """The length of w: n + m + 1 (Problem 1) or n + m + m_v + 1 (Problem 2)."""
+        return self.num_coordinates + self.num_conditions + 1
+
+    @property
+    def is_trivial(self) -> bool:
+        """Whether the terminal conditions alone fix (q_f, t_f) (m = n + 1 or 2m = n + 1)."""
+        return self.num_conditions == self.num_coordinates + 1
+
+    @property
+    def unknown_names(self) -> list[str]:
+        """Labels of the entries of w, e.g. `qdot0[x0]`, `d[psi]`, `e[x]`, `t_f`."""
+        outputs = self.robot.output_names
+        return (
+            [f"qdot0[{c}]" for c in self.robot.coordinate_names]
+            + [f"d[{outputs[i]}]" for i in self.match]
+            + [f"e[{outputs[i]}]" for i in self.match_velocity]
+            + ["t_f"]
+        )
+
+    @property
+    def condition_names(self) -> list[str]:
+        """Labels of the terminal conditions, `F[x]`, …, then `G[x]`, … (Problem 2)."""
+        outputs = self.robot.output_names
+        return [f"F[{outputs[i]}]" for i in self.match] + [
+            f"G[{outputs[i]}]" for i in self.match_velocity
+        ]
+
+    def split(self, w: Float[Array, " N"]) -> Unknowns:
+        """Split w into its named parts.
+
+        **Arguments:**
+
+        - `w`: the unknown vector, shape `(num_unknowns,)`.
+
+        **Returns:**
+
+        An [`dockhomotopy.Unknowns`][] `(qdot0, d, e, t_f)`.
+        """
+        w = jnp.asarray(w)
+        if w.shape != (self.num_unknowns,):
+            raise ValueError(
+                f"DockingProblem (Problem {self.kind}) has {self.num_unknowns} unknowns "
+                f"{self.unknown_names}; got w of shape {w.shape}."
+            )
+        n, m = self.num_coordinates, len(self.match)
+        mv = len(self.match_velocity)
+        return Unknowns(w[:n], w[n : n + m], w[n + m : n + m + mv], w[-1])
+
+    def join(self, qdot0, d, e, t_f) -> Float[Array, " N"]:
+        """The inverse of [`dockhomotopy.DockingProblem.split`][]."""
+        return jnp.concatenate(
+            [jnp.ravel(qdot0), jnp.ravel(d), jnp.ravel(e), jnp.reshape(t_f, (1,))]
+        )
+
+    def default_anchor_box(self) -> tuple[Float[np.ndarray, " N"], Float[np.ndarray, " N"]]:
+        """The box anchors are drawn from: q̇(0), d, e in [−1, 1], t_f in [0.5, 3].
+
+        **Returns:**
+
+        `(low, high)`, float64 NumPy arrays of shape `(num_unknowns,)`.
+        """
+        low = -np.ones(self.num_unknowns)
+        high = np.ones(self.num_unknowns)
+        low[-1], high[-1] = 0.5, 3.0
+        return low, high
+
+    # ------------------------------------------------------------------ building blocks
+
+    @property
+    def euler_lagrange(self) -> EulerLagrange:
+        return EulerLagrange(self.lagrangian)
+
+    def initial_configuration(self, args: PyTree) -> Float[Array, " n"]:
+        """C₀ from `args`, checked for shape."""
+        c0 = jnp.asarray(args[self.initial_key])
+        if c0.shape != (self.num_coordinates,):
+            raise ValueError(
+                f"DockingProblem (Problem {self.kind}): C0 = args[{self.initial_key!r}] must "
+                f"have shape ({self.num_coordinates},), got {c0.shape}."
+            )
+        return c0
+
+    def flow(self, qdot0: Float[Array, " n"], t_f: Scalar, args: PyTree) -> Endpoint:
+        """The end of the extremal q(0) = C₀, q̇(0) = `qdot0` at time `t_f` (eq. 16)."""
+        c0 = self.initial_configuration(args)
+        q_f, qdot_f, cost, ok = self.shooting.flow(self.euler_lagrange, c0, qdot0, t_f, args)
+        return Endpoint(q_f, qdot_f, t_f, cost, ok)
+
+    def pose_conditions(self, q_f, t_f, args) -> Float[Array, " m"]:
+        """F(q_f, t_f) = f(q_f) − r_t(t_f) on `match` (eq. 15a)."""
+        idx = jnp.array(self.match)
+        return (self.robot.forward(q_f, args) - self.target(t_f, args))[idx]
+
+    def velocity_conditions(self, q_f, qdot_f, t_f, args) -> Float[Array, " mv"]:
+        """G(q_f, q̇_f, t_f) = J(q_f) q̇_f − ṙ_t(t_f) on `match_velocity` (eq. 15b)."""
+        idx = jnp.array(self.match_velocity, dtype=int)
+        _, rdot = jax.jvp(lambda q: self.robot.forward(q, args), (q_f,), (qdot_f,))
+        return (rdot - self.target.velocity(t_f, args))[idx]
+
+    def _flow_with_derivatives(self, qdot0, t_f, args):
+        # One forward-mode pass gives the flow map and its n + 1 directional derivatives.
+        n = self.num_coordinates
+
+        def pq(z):
+            end = self.flow(z[:n], z[n], args)
+            return jnp.concatenate([end.q_f, end.qdot_f]), end
+
+        z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+        jac, end = jax.jacfwd(pq, has_aux=True)(z)
+        return end, jac[:n], jac[n:]
+
+    def _gradients(self, end: Endpoint, dp1, dp2, args):
+        # u_j (eq. 11) and, for Problem 2, v_j (eq. 19) as rows, in (q_f, t_f) coordinates.
+        n = self.num_coordinates
+        x = jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))])
+        u = jax.jacfwd(lambda x_: self.pose_conditions(x_[:n], x_[n], args))(x)
+        if not self.match_velocity:
+            return u, jnp.zeros((0, n + 1), u.dtype)
+        a, b = dp1[:, :n], dp1[:, n]
+        c, cdot = dp2[:, :n], dp2[:, n]
+        # ∂p/∂q_f = C A⁻¹ and ∂p/∂t_f = ċ − (∂p/∂q_f) b: the implicit relation of eq. 17.
+        dp_dq = jnp.linalg.solve(a.T, c.T).T
+        dp_dt = cdot - dp_dq @ b
+
+        def h(x_):
+            # H(q_f, t_f) with p replaced by its first-order expansion at the endpoint:
+            # the same value and gradient as the implicit p, which is all v_j needs.
+            dq, dt = x_[:n] - end.q_f, x_[n] - end.t_f
+            p = end.qdot_f + dp_dq @ dq + dp_dt * dt
+            return self.velocity_conditions(x_[:n], p, x_[n], args)
+
+        v = jax.jacfwd(h)(x)
+        return u, v
+
+    def constraint_gradients(
+        self, qdot0: Float[Array, " n"], t_f: Scalar, args: PyTree
+    ) -> tuple[Float[Array, "m n+1"], Float[Array, "mv n+1"]]:
+        """The gradient vectors of the terminal hypersurfaces at the extremal's end.
+
+        **Arguments:**
+
+        - `qdot0`: the initial velocity of the extremal.
+        - `t_f`: its final time.
+        - `args`: the problem parameters.
+
+        **Returns:**
+
+        `(u, v)`: the rows uⱼ = ∇F_j (eq. 11) and vⱼ = ∇H_j (eq. 19), gradients in
+        (q_f, t_f); `v` has no rows for Problem 1.
+        """
+        end, dp1, dp2 = self._flow_with_derivatives(qdot0, t_f, args)
+        return self._gradients(end, dp1, dp2, args)
+
+    # ------------------------------------------------------------------ the residual
+
+    def residual(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, " N"]:
+        """The shooting residual F(w) (eqs. 13 and 21), in the order paired with w.
+
+        **Arguments:**
+
+        - `w`: the unknowns (q̇(0), d, [e,] t_f), shape `(num_unknowns,)`.
+        - `args`: the problem parameters (C₀, link lengths, target parameters, …).
+
+        **Returns:**
+
+        F(w), the same shape as `w`: [stationarity (n), F (m), G (m_v, Problem 2),
+        transversality (1)]. NaN everywhere if the ODE solve failed.
+        """
+        qdot0, d, e, t_f = self.split(w)
+        n = self.num_coordinates
+        if self.match_velocity:
+            end, dp1, dp2 = self._flow_with_derivatives(qdot0, t_f, args)
+            u, v = self._gradients(end, dp1, dp2, args)
+        else:
+            end = self.flow(qdot0, t_f, args)
+            u, v = self._gradients(end, None, None, args)
+        momentum, hamiltonian_term = self.euler_lagrange.endpoint_terms(
+            end.q_f, end.qdot_f, args
+        )
+        combination = u.T @ d + v.T @ e
+        parts = [
+            momentum - combination[:n],
+            self.pose_conditions(end.q_f, t_f, args),
+            self.velocity_conditions(end.q_f, end.qdot_f, t_f, args),
+            jnp.reshape(hamiltonian_term - combination[n], (1,)),
+        ]
+        out = jnp.concatenate(parts)
+        return jnp.where(end.ok, out, jnp.nan)
+
+    # ------------------------------------------------------------------ solutions
+
+    def endpoint(self, w: Float[Array, " N"], args: PyTree) -> Endpoint:
+        """q(t_f), q̇(t_f), t_f and the cost of the extremal that w shoots."""
+        unknowns = self.split(w)
+        return self.flow(unknowns.qdot0, unknowns.t_f, args)
+
+    def cost(self, w: Float[Array, " N"], args: PyTree) -> Scalar:
+        """The performance measure L = ∫₀^{t_f} φ dt of the extremal that w shoots.
+
+        **Arguments:**
+
+        - `w`: the unknowns.
+        - `args`: the problem parameters.
+
+        **Returns:**
+
+        The cost, integrated alongside the extremal.
+        """
+        return self.endpoint(w, args).cost
+
+    def extremal_trajectory(
+        self, qdot0: Float[Array, " n"], t_f: Scalar, args: PyTree, ts: Float[Array, " T"]
+    ) -> Trajectory:
+        """The extremal q(0) = C₀, q̇(0) = `qdot0`, sampled at times `ts` ⊂ [0, t_f]."""
+        c0 = self.initial_configuration(args)
+        q, qdot, cost = self.shooting.trajectory(self.euler_lagrange, c0, qdot0, t_f, args, ts)
+        r = jax.vmap(lambda q_: self.robot.forward(q_, args))(q)
+        return Trajectory(jnp.asarray(ts), q, qdot, r, cost)
+
+    def trajectory(
+        self, w: Float[Array, " N"], args: PyTree, ts: Float[Array, " T"] | int = 101
+    ) -> Trajectory:
+        """The extremal that w shoots, on a time grid.
+
+        **Arguments:**
+
+        - `w`: the unknowns.
+        - `args`: the problem parameters.
+        - `ts`: physical times in [0, t_f], or a number of equally spaced times.
+
+        **Returns:**
+
+        A [`dockhomotopy.Trajectory`][]: q(t), q̇(t), the end-effector path f(q(t)) and
+        the accumulated cost at each time.
+        """
+        unknowns = self.split(w)
+        if isinstance(ts, int):
+            ts = jnp.linspace(0.0, 1.0, ts) * unknowns.t_f
+        return self.extremal_trajectory(unknowns.qdot0, unknowns.t_f, args, ts)
+
+    def reduced_hessian(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, "k k"]:
+        """The Hessian of the cost on the terminal-constraint set at a root w.
+
+        Extremals from C₀ are parametrised by z = (q̇(0), t_f). At a root, with the
+        multipliers d, e of w, this is Zᵀ ∇²ℒ Z where ℒ(z) = L(z) − d·F(z) − e·G(z) and
+        the columns of Z span the null space of the constraint Jacobian ∂(F, G)/∂z.
+        Second-order conditions are invariant under the change of coordinates
+        (q̇(0), t_f) ↦ (q_f, t_f), so this classifies the root on the constraint set in
+        (q_f, t_f) as well.
+
+        **Arguments:**
+
+        - `w`: a root of the residual.
+        - `args`: the problem parameters.
+
+        **Returns:**
+
+        The reduced Hessian, k × k with k = n + 1 − (number of conditions) (assuming
+        independent conditions).
+        """
+        qdot0, d, e, t_f = self.split(w)
+        n = self.num_coordinates
+        z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+
+        def constraints(z_):
+            end = self.flow(z_[:n], z_[n], args)
+            return jnp.concatenate(
+                [
+                    self.pose_conditions(end.q_f, end.t_f, args),
+                    self.velocity_conditions(end.q_f, end.qdot_f, end.t_f, args),
+                ]
+            )
+
+        def lagrangian(z_):
+            return self.flow(z_[:n], z_[n], args).cost - jnp.concatenate([d, e]) @ constraints(
+                z_
+            )
+
+        hessian = jax.jacfwd(jax.jacfwd(lagrangian))(z)
+        jac = jax.jacfwd(constraints)(z)
+        _, s, vt = jnp.linalg.svd(jac, full_matrices=True)
+        rank = self.num_conditions
+        basis = vt[rank:].T
+        hessian = 0.5 * (hessian + hessian.T)
+        return basis.T @ hessian @ basis
+
+    def classify(self, w: Float[Array, " N"], args: PyTree, rtol: float = 1e-7) -> str:
+        """Whether a root is a minimum, a maximum or a saddle of the cost on the constraint set.
+
+        Uses the eigenvalues of [`dockhomotopy.DockingProblem.reduced_hessian`][]. The
+        answer is about extremals from C₀ (a finite-dimensional reduction): for convex φ
+        such as q̇ᵀq̇ each extremal is the cheapest motion to its own endpoint, so a
+        "minimum" here is a local minimum of the docking problem.
+
+        **Arguments:**
+
+        - `w`: a root of the residual (not under jit: the answer is a string).
+        - `args`: the problem parameters.
+        - `rtol`: eigenvalues below `rtol` times the largest in magnitude count as zero.
+
+        **Returns:**
+
+        `"minimum"`, `"maximum"`, `"saddle"` or `"degenerate"` (a zero eigenvalue and no
+        sign change).
+        """
+        eig = np.linalg.eigvalsh(np.asarray(self.reduced_hessian(w, args)))
+        if eig.size == 0:
+            return "minimum"
+        scale = max(np.max(np.abs(eig)), 1e-300)
+        positive, negative = eig > rtol * scale, eig < -rtol * scale
+        if positive.any() and negative.any():
+            return "saddle"
+        if positive.all():
+            return "minimum"
+        if negative.all():
+            return "maximum"
+        return "degenerate"

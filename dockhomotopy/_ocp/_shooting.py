@@ -1,0 +1,109 @@
+"""Integration of the extremal family: the flow map (q̇(0), t_f) ↦ (q(t_f), q̇(t_f)) (eq. 16)."""
+
+import diffrax
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, PyTree, Scalar
+
+from ._euler_lagrange import EulerLagrange
+
+
+def _normalised_field(tau, y, data):
+    # t = t_f τ: dy/dτ = t_f dy/dt. Integrating over τ ∈ [0, 1] keeps the interval fixed,
+    # so a zero, negative or odd t_f met along a homotopy curve still evaluates.
+    euler_lagrange, t_f, args = data
+    dy = euler_lagrange.vector_field(t_f * tau, y, args)
+    return tuple(t_f * d for d in dy)
+
+
+class Shooting(eqx.Module):
+    """How the extremal from q(0) = C₀, q̇(0) = v is integrated (diffrax options).
+
+    The Euler–Lagrange ODE is integrated over the normalised time τ = t/t_f ∈ [0, 1],
+    with the cost ∫φ dt alongside. Derivatives are forward mode
+    (`diffrax.ForwardMode`), so `jax.jacfwd` of anything built on it works, and a failed
+    solve does not raise (`throw=False`): it comes back as `ok = False`, which the
+    residuals turn into NaN.
+
+    For φ = q̇ᵀq̇ the extremals are straight lines, Tsit5's error estimate is zero, and
+    with the default `dt0 = 1` the whole interval is one step.
+
+    **Fields:**
+
+    - `solver`: a diffrax solver; default `diffrax.Tsit5()`.
+    - `rtol`, `atol`: tolerances of the PID step-size controller.
+    - `dt0`: the first step in normalised time (the interval has length 1).
+    - `max_steps`: the step budget of one solve.
+    """
+
+    solver: diffrax.AbstractSolver = diffrax.Tsit5()
+    rtol: float = eqx.field(static=True, default=1e-10)
+    atol: float = eqx.field(static=True, default=1e-10)
+    dt0: float = eqx.field(static=True, default=1.0)
+    max_steps: int = eqx.field(static=True, default=4096)
+
+    def _solve(self, euler_lagrange, c0, qdot0, t_f, args, saveat):
+        y0 = (c0, qdot0, jnp.zeros((), jnp.result_type(c0, qdot0, t_f)))
+        return diffrax.diffeqsolve(
+            diffrax.ODETerm(_normalised_field),
+            self.solver,
+            t0=0.0,
+            t1=1.0,
+            dt0=self.dt0,
+            y0=y0,
+            args=(euler_lagrange, t_f, args),
+            saveat=saveat,
+            stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol),
+            adjoint=diffrax.ForwardMode(),
+            max_steps=self.max_steps,
+            throw=False,
+        )
+
+    def flow(
+        self,
+        euler_lagrange: EulerLagrange,
+        c0: Float[Array, " n"],
+        qdot0: Float[Array, " n"],
+        t_f: Scalar,
+        args: PyTree,
+    ) -> tuple[Float[Array, " n"], Float[Array, " n"], Scalar, Bool[Array, ""]]:
+        """The end of the extremal: the flow map (p₁, p₂) of eq. 16 and the cost.
+
+        **Arguments:**
+
+        - `euler_lagrange`: the equations of the extremals.
+        - `c0`: the initial configuration C₀.
+        - `qdot0`: the initial velocity q̇(0).
+        - `t_f`: the final time (any real number).
+        - `args`: passed to φ.
+
+        **Returns:**
+
+        `(q_f, qdot_f, cost, ok)`: q(t_f), q̇(t_f), ∫₀^{t_f} φ dt, and whether the ODE
+        solve succeeded. Where it did not, the first three are NaN.
+        """
+        sol = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(t1=True))
+        ok = sol.result == diffrax.RESULTS.successful
+        q_f, qdot_f, cost = (jnp.where(ok, y[-1], jnp.nan) for y in sol.ys)
+        return q_f, qdot_f, cost, ok
+
+    def trajectory(
+        self,
+        euler_lagrange: EulerLagrange,
+        c0: Float[Array, " n"],
+        qdot0: Float[Array, " n"],
+        t_f: Scalar,
+        args: PyTree,
+        ts: Float[Array, " T"],
+    ) -> tuple[Float[Array, "T n"], Float[Array, "T n"], Float[Array, " T"]]:
+        """The extremal sampled at physical times `ts` ⊂ [0, t_f].
+
+        **Returns:**
+
+        `(q, qdot, cost)` at each time in `ts`; NaN where the solve failed.
+        """
+        ts = jnp.asarray(ts)
+        taus = ts / t_f
+        sol = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(ts=taus))
+        ok = sol.result == diffrax.RESULTS.successful
+        return tuple(jnp.where(ok, y, jnp.nan) for y in sol.ys)
