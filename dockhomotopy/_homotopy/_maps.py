@@ -76,9 +76,7 @@ class FixedPointHomotopy(AbstractHomotopy):
         f_w, jac_w = self.target_value_and_jacobian(w, a, args)
         value = alpha * f_w + (1 - alpha) * (w - a)
         eye = jnp.eye(w.shape[0], dtype=w.dtype)
-        jac = jnp.concatenate(
-            [(f_w - (w - a))[:, None], alpha * jac_w + (1 - alpha) * eye], axis=1
-        )
+        jac = jnp.concatenate([(f_w - (w - a))[:, None], alpha * jac_w + (1 - alpha) * eye], axis=1)
         return value, jac
 
 

@@ -89,14 +89,16 @@ class NormalFlow(eqx.Module):
     - `residual_tol`: largest ||F(w)||_2 at the answer for `success`.
     - `max_steps`: budget of step attempts (accepted or rejected).
     - `max_corrector_iters`: Newton iterations per step before the step is halved.
-    - `h0`, `hmin`, `hmax`: first, smallest and largest step (in arc length).
+    - `h0`, `hmin`, `hmax`: first, smallest and largest step (in arc length); the largest
+        step is `hmax * max(1, ||(alpha, w)||)`.
     - `bmin`, `bmax`: bounds on the factor by which one step may change the next.
     - `lideal`, `rideal`, `dideal`: ideal contraction, residual and distance ratios of the
         first two corrector iterations; `p` the exponent of the step-size law.
     - `max_turn`: the largest angle (radians) between consecutive tangents; a sharper turn
         rejects the step and halves it. Past half of it, the next step is corrected to 10x
         tighter tolerances.
-    - `max_norm`: bound on ||w|| past which the curve is declared to run off to infinity.
+    - `max_norm`: the curve is declared to run off to infinity once
+        ||w|| > max_norm * (1 + ||a||).
     - `rank_tol`: a factorisation whose smallest/largest pivot ratio falls below this has
         lost rank.
     - `restarts`: how many times a lost curve (alpha < 0) is restarted from (0, a) with 10x
@@ -124,7 +126,7 @@ class NormalFlow(eqx.Module):
     dideal: float = 0.01
     p: float = 2.0
     max_turn: float = math.pi / 3
-    max_norm: float = 1e4
+    max_norm: float = 1e3
     rank_tol: float = 1e-13
     restarts: int = 0
     record: int = 0
@@ -292,10 +294,15 @@ class NormalFlow(eqx.Module):
         residual = _ratio(c.r1, c.r0) / self.rideal
         distance = _ratio(jnp.linalg.norm(c.z1 - c.z), jnp.linalg.norm(z0 - c.z)) / self.dideal
         worst = jnp.maximum(jnp.maximum(contraction, residual), distance)
-        grow = jnp.where(worst > 0, (1.0 / jnp.where(worst > 0, worst, 1.0)) ** (1 / self.p), self.bmax)
+        grow = jnp.where(
+            worst > 0, (1.0 / jnp.where(worst > 0, worst, 1.0)) ** (1 / self.p), self.bmax
+        )
         factor = jnp.where(c.k >= 2, grow, self.bmax)
         factor = jnp.clip(factor, self.bmin, self.bmax)
-        return jnp.clip(h * factor, self.hmin, self.hmax)
+        # hmax is relative to the size of the point, so that a curve running off to infinity
+        # gets there (and is reported) in a few dozen steps rather than ||w|| / hmax.
+        hmax = self.hmax * jnp.maximum(1.0, jnp.linalg.norm(c.z))
+        return jnp.clip(h * factor, self.hmin, hmax)
 
     def step(
         self, homotopy: AbstractHomotopy, a: Float[Array, " n"], args: Any, state: NormalFlowState
@@ -304,7 +311,12 @@ class NormalFlow(eqx.Module):
         is halved)."""
         linear = state.y + state.h * state.yp
         cubic, _ = hermite(
-            state.s - state.hold, state.yold, state.ypold, state.s, state.y, state.yp,
+            state.s - state.hold,
+            state.yold,
+            state.ypold,
+            state.s,
+            state.y,
+            state.yp,
             state.s + state.h,
         )
         z0 = jnp.where(state.first, linear, cubic)
@@ -322,7 +334,8 @@ class NormalFlow(eqx.Module):
         lam = z[0]
         crossed = accept & (lam >= 1)
         lost = accept & (lam < 0)
-        diverged = accept & ~crossed & (jnp.linalg.norm(z[1:]) > self.max_norm)
+        bound = self.max_norm * (1 + jnp.linalg.norm(a))
+        diverged = accept & ~crossed & (jnp.linalg.norm(z[1:]) > bound)
         restart = lost & (state.restarts_left > 0)
 
         # Rejected: halve the step; below hmin the path has failed.
@@ -396,14 +409,33 @@ class NormalFlow(eqx.Module):
             rec_y = jnp.full_like(rec_y, jnp.nan).at[0].set(state.y0)
         return eqx.tree_at(
             lambda st: (
-                st.y, st.yp, st.yold, st.ypold, st.s, st.hold, st.h, st.first, st.tol_scale,
-                st.rec_s, st.rec_y, st.rec_count,
+                st.y,
+                st.yp,
+                st.yold,
+                st.ypold,
+                st.s,
+                st.hold,
+                st.h,
+                st.first,
+                st.tol_scale,
+                st.rec_s,
+                st.rec_y,
+                st.rec_count,
             ),
             state,
             (
-                state.y0, state.yp0, state.y0, state.yp0, jnp.zeros((), dtype),
-                jnp.zeros((), dtype), jnp.asarray(self.h0, dtype), jnp.array(True),
-                jnp.ones((), dtype), rec_s, rec_y, jnp.asarray(min(self.record, 1), jnp.int32),
+                state.y0,
+                state.yp0,
+                state.y0,
+                state.yp0,
+                jnp.zeros((), dtype),
+                jnp.zeros((), dtype),
+                jnp.asarray(self.h0, dtype),
+                jnp.array(True),
+                jnp.ones((), dtype),
+                rec_s,
+                rec_y,
+                jnp.asarray(min(self.record, 1), jnp.int32),
             ),
         )
 
@@ -445,12 +477,14 @@ class NormalFlow(eqx.Module):
         arclength = jnp.where(crossed, state.s - state.hold + landing.last_chord, state.s)
         curve = None
         if self.record > 0:
-            write = crossed & (state.rec_count < self.record)
-            slot = jnp.minimum(state.rec_count, self.record - 1)
+            # The landed point replaces the accepted point that overshot alpha = 1 (if the
+            # buffer held it), so the record ends exactly on alpha = 1.
+            held = state.rec_count < self.record
+            slot = jnp.where(held, state.rec_count - 1, self.record - 1)
             y_end = jnp.concatenate([jnp.ones((1,), w.dtype), w])
-            rec_s = jnp.where(write, state.rec_s.at[slot].set(arclength), state.rec_s)
-            rec_y = jnp.where(write, state.rec_y.at[slot].set(y_end), state.rec_y)
-            curve = Curve(rec_s, rec_y, state.rec_count + write.astype(jnp.int32))
+            rec_s = jnp.where(crossed, state.rec_s.at[slot].set(arclength), state.rec_s)
+            rec_y = jnp.where(crossed, state.rec_y.at[slot].set(y_end), state.rec_y)
+            curve = Curve(rec_s, rec_y, state.rec_count)
         return TrackResult(
             w=w,
             lam=lam,

@@ -115,6 +115,11 @@ class TrackResult(eqx.Module):
         """Count of each `RESULTS` code over the batch (see `count_results`)."""
         return count_results(self.result)
 
+    def result_names(self) -> np.ndarray:
+        """The name of each path's code (a str array with the batch's shape)."""
+        names = np.asarray(result_names(), dtype=object)
+        return names[np.asarray(self.result._value)]
+
     def message(self) -> str | list[str]:
         """Human-readable message(s) of `result`."""
         return RESULTS[self.result]

@@ -77,9 +77,12 @@ def check_map(homotopy: AbstractHomotopy, a: Array, args: Any):
     """The map must send an (n,) float64 `w` to an (n,) float64 residual."""
     n = a.shape[-1]
     w = jax.ShapeDtypeStruct((n,), jnp.float64)
-    out = jax.eval_shape(lambda w: homotopy.target(w, w, args), w)
-    alpha_out = jax.eval_shape(lambda w: homotopy(jnp.zeros(()), w, w, args), w)
-    for label, o in (("F(w)", out), ("rho(alpha, w)", alpha_out)):
+    maps = (
+        ("F(w)", lambda w: homotopy.target(w, w, args)),
+        ("rho(alpha, w)", lambda w: homotopy(jnp.zeros(()), w, w, args)),
+    )
+    for label, fn in maps:
+        o = jax.eval_shape(fn, w)
         if not isinstance(o, jax.ShapeDtypeStruct):
             raise TypeError(f"{label} must return a single array, got {type(o)}")
         if o.shape != (n,):

@@ -1,0 +1,34 @@
+"""Shared comparisons for the tests."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def central_difference_jacobian(fn, x, eps=1e-6):
+    """Jacobian of fn at x by central differences, column by column (float64)."""
+    x = np.asarray(x, dtype=np.float64)
+    cols = []
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e[i] = eps
+        cols.append(
+            (np.asarray(fn(jnp.asarray(x + e))) - np.asarray(fn(jnp.asarray(x - e)))) / (2 * eps)
+        )
+    return np.stack(cols, axis=-1)
+
+
+def assert_trees_close(a, b, rtol=1e-12, atol=1e-12):
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    assert ta == tb, f"tree structures differ: {ta} vs {tb}"
+    for x, y in zip(la, lb):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+
+
+def brown(x, args=None):
+    """Brown's almost-linear function: F1 = prod(x) - 1, Fk = xk + sum(x) - (n + 1)."""
+    n = x.shape[0]
+    first = jnp.prod(x) - 1.0
+    rest = x[1:] + jnp.sum(x) - (n + 1)
+    return jnp.concatenate([first[None], rest])

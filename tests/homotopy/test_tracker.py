@@ -1,0 +1,220 @@
+"""The normal-flow tracker against HOMPACK90's published runs and on curves with every kind of
+ending."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dockhomotopy as dh
+from tests.helpers import brown
+
+HOMPACK = dh.NormalFlow(rtol=5e-5, atol=5e-5, answer_rtol=1e-10, answer_atol=1e-10)
+
+
+@pytest.mark.parametrize("linear_solver", ["lu", "qr"])
+def test_brown_5_matches_hompack90(linear_solver):
+    # HOMPACK90's FIXPNF on this problem: arc length 2.676, 19 Jacobian evaluations.
+    opts = dh.NormalFlow(rtol=5e-5, atol=5e-5, linear_solver=linear_solver)
+    r = dh.track(brown, jnp.zeros(5), options=opts)
+    assert bool(r.success)
+    assert r.result == dh.RESULTS.successful
+    np.testing.assert_allclose(np.asarray(r.w), np.ones(5), atol=1e-10)
+    assert float(r.lam) == 1.0
+    assert float(r.residual) <= 1e-10
+    assert abs(float(r.arclength) - 2.676) <= 0.005 * 2.676
+    assert int(r.num_jac) <= 2 * 19
+
+
+def test_brown_50_within_twice_hompack90():
+    r = dh.track(brown, jnp.zeros(50), options=HOMPACK)
+    assert bool(r.success)
+    np.testing.assert_allclose(np.asarray(r.w), np.ones(50), atol=1e-9)
+    assert int(r.num_jac) <= 2 * 45
+
+
+def cubic(x, args):
+    # (x - 1)(x - 2)(x - 3) - 0.5: one real root near 3.19, and a hump that folds the curve.
+    return x**3 - 6 * x**2 + 11 * x - 6.5
+
+
+def test_tracks_through_turning_points():
+    r = dh.track(cubic, jnp.zeros(1), options=dh.NormalFlow(record=100))
+    assert bool(r.success)
+    assert abs(float(cubic(r.w, None)[0])) <= 1e-12
+    count = int(r.curve.count)
+    alpha = np.asarray(r.curve.alpha[:count])
+    # Before the final landing, alpha rises and falls again: the curve turned back.
+    inside = alpha[:-1]
+    assert np.all(inside < 1.0)
+    falls = np.flatnonzero(np.diff(inside) < 0)
+    assert falls.size >= 1
+    assert inside[falls[0]] < 1.0
+    assert alpha[-1] == 1.0
+    np.testing.assert_allclose(np.asarray(r.curve.s[count - 1]), float(r.arclength))
+
+
+def test_curve_record_lies_on_the_zero_curve():
+    r = dh.track(cubic, jnp.zeros(1), options=dh.NormalFlow(record=100))
+    count = int(r.curve.count)
+    hom = dh.FixedPointHomotopy(cubic)
+    a = jnp.zeros(1)
+    for y in np.asarray(r.curve.y[:count]):
+        assert abs(float(hom(y[0], jnp.asarray(y[1:]), a, None)[0])) <= 1e-3
+    assert np.all(np.isnan(np.asarray(r.curve.y[count:])))
+    assert np.all(np.diff(np.asarray(r.curve.s[:count])) > 0)
+
+
+def flip(w, args):
+    # rho = (1 - 2 alpha) w - alpha: the curve from (0, 0) runs to infinity as alpha -> 1/2.
+    return 1.0 - w
+
+
+def nan_beyond(w, args):
+    return jnp.where(w[0] > 0.5, jnp.nan, 1.0) * (w - 2.0)
+
+
+def test_diverged_and_nonfinite_codes():
+    assert dh.track(flip, jnp.zeros(1)).result == dh.RESULTS.diverged
+    r = dh.track(nan_beyond, jnp.zeros(1))
+    assert r.result == dh.RESULTS.nonfinite
+    assert not bool(r.success)
+    r = dh.track(lambda w, args: jnp.log(-1.0 - w**2), jnp.zeros(1))
+    assert r.result == dh.RESULTS.nonfinite
+
+
+def test_bad_lanes_do_not_stop_the_batch():
+    # One map, three behaviours chosen by the anchor's sign pattern via args.
+    def mixed(w, args):
+        # Anchors with w1 > 10 follow `flip` (diverge); with w1 < -10 meet NaN; else w - 2.
+        return jnp.where(w[1] > 10.0, 1.0 - w, w - 2.0) * jnp.where(w[1] < -10.0, jnp.nan, 1.0)
+
+    anchors = jnp.array([[0.0, 0.0], [0.0, 20.0], [0.0, -20.0], [1.0, 1.0]])
+    r = dh.track_batch(mixed, anchors, width=2, chunk=3)
+    assert list(r.result_names()) == ["successful", "diverged", "nonfinite", "successful"]
+    assert bool((r.result == dh.RESULTS.diverged)[1])
+    np.testing.assert_array_equal(np.asarray(r.success), [True, False, False, True])
+    np.testing.assert_allclose(np.asarray(r.w[0]), [2.0, 2.0], atol=1e-12)
+    counts = r.counts()
+    assert counts["successful"] == 2 and counts["diverged"] == 1 and counts["nonfinite"] == 1
+
+
+def test_lost_curve_and_restarts():
+    # A user map whose curve from (0, 0) peaks at alpha = 1/2 and returns through alpha = 0.
+    rho = dh.CustomHomotopy(lambda alpha, w, args: alpha - 0.5 * w * (2 - w))
+    r = dh.track(None, jnp.zeros(1), homotopy=rho)
+    assert r.result == dh.RESULTS.lost and int(r.restarts) == 0
+    r = dh.track(None, jnp.zeros(1), homotopy=rho, options=dh.NormalFlow(restarts=2))
+    assert r.result == dh.RESULTS.lost and int(r.restarts) == 2
+
+
+def test_custom_homotopy_tracks_the_same_curve():
+    # The fixed-point map written by hand as a user map, the anchor carried in args: it must
+    # follow the very curve the built-in map follows.
+    def rho(alpha, w, a):
+        return alpha * brown(w) + (1 - alpha) * (w - a)
+
+    a = jnp.linspace(-0.5, 0.5, 5)
+    mine = dh.track(None, a, a, homotopy=dh.CustomHomotopy(rho), options=HOMPACK)
+    builtin = dh.track(brown, a, options=HOMPACK)
+    assert bool(mine.success) and bool(builtin.success)
+    assert float(jnp.linalg.norm(brown(mine.w))) <= 1e-10
+    np.testing.assert_allclose(np.asarray(mine.w), np.asarray(builtin.w), atol=1e-12)
+    assert int(mine.num_steps) == int(builtin.num_steps)
+    np.testing.assert_allclose(float(mine.arclength), float(builtin.arclength), rtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def brown_batch():
+    anchors = jax.random.uniform(jax.random.PRNGKey(0), (12, 5), minval=-1.0, maxval=1.0)
+    return anchors, dh.track_batch(brown, anchors, options=HOMPACK, width=5, chunk=2)
+
+
+def test_batch_matches_single_lane_by_lane(brown_batch):
+    anchors, batch = brown_batch
+    for i in (0, 5, 11):
+        single = dh.track(brown, anchors[i], options=HOMPACK)
+        assert bool(single.success) == bool(batch.success[i])
+        np.testing.assert_allclose(np.asarray(single.w), np.asarray(batch.w[i]), atol=1e-12)
+        assert int(single.num_jac) == int(batch.num_jac[i])
+        assert int(single.num_steps) == int(batch.num_steps[i])
+        np.testing.assert_allclose(float(single.arclength), float(batch.arclength[i]), rtol=1e-12)
+
+
+def test_batch_success_is_verified(brown_batch):
+    anchors, batch = brown_batch
+    ok = np.asarray(batch.success)
+    assert ok.sum() >= 10
+    residuals = np.asarray(jax.vmap(lambda w: jnp.linalg.norm(brown(w)))(batch.w))
+    assert np.all(residuals[ok] <= 1e-10)
+    assert np.all(np.asarray(batch.lam)[ok] == 1.0)
+
+
+def test_track_under_jit_and_vmap():
+    anchors = jnp.array([[0.0] * 5, [0.2] * 5, [-0.3] * 5])
+    run = jax.jit(jax.vmap(lambda a: dh.track(brown, a, options=HOMPACK).w))
+    w = run(anchors)
+    for i in range(3):
+        assert float(jnp.linalg.norm(brown(w[i]))) <= 1e-10
+
+
+def test_differentiates_by_implicit_function_theorem():
+    # F(w; c) = w^3 + w - c has dw/dc = 1 / (3 w^2 + 1) at its root.
+    def f(w, c):
+        return w**3 + w - c
+
+    def root(c):
+        return dh.track(f, jnp.zeros(1), c).w[0]
+
+    c = jnp.array(3.0)
+    w = root(c)
+    g = jax.grad(root)(c)
+    np.testing.assert_allclose(float(g), 1.0 / (3 * float(w) ** 2 + 1), rtol=1e-10)
+    gb = jax.grad(lambda c: dh.track_batch(f, jnp.zeros((2, 1)), c).w.sum())(c)
+    np.testing.assert_allclose(float(gb), 2.0 / (3 * float(w) ** 2 + 1), rtol=1e-10)
+
+
+class TestValidation:
+    def test_anchor_rank_and_shape(self):
+        with pytest.raises(ValueError, match="shape"):
+            dh.track(brown, jnp.zeros((2, 5)))
+        with pytest.raises(ValueError, match="shape"):
+            dh.track_batch(brown, jnp.zeros(5))
+
+    def test_nonfinite_anchor(self):
+        with pytest.raises(ValueError, match="non-finite"):
+            dh.track(brown, jnp.array([0.0, jnp.nan, 0, 0, 0]))
+        with pytest.raises(ValueError, match=r"non-finite.*\(1, 2\)"):
+            dh.track_batch(brown, jnp.zeros((3, 5)).at[1, 2].set(jnp.inf))
+
+    def test_wrong_output_shape_and_dtype(self):
+        with pytest.raises(ValueError, match="shape"):
+            dh.track(lambda w, args: w[:2], jnp.zeros(3))
+        with pytest.raises(TypeError, match="float64"):
+            dh.track(lambda w, args: w.astype(jnp.float32), jnp.zeros(3))
+
+    def test_float32_anchor_is_promoted(self):
+        r = dh.track(brown, np.zeros(5, np.float32), options=HOMPACK)
+        assert r.w.dtype == jnp.float64 and bool(r.success)
+
+    @pytest.mark.parametrize(
+        "kwargs",
+        [
+            dict(rtol=-1.0),
+            dict(hmin=1.0, hmax=0.5),
+            dict(bmax=0.5),
+            dict(max_steps=0),
+            dict(linear_solver="svd"),
+            dict(max_turn=4.0),
+            dict(record=-1),
+        ],
+    )
+    def test_nonsensical_options(self, kwargs):
+        with pytest.raises(ValueError):
+            dh.NormalFlow(**kwargs)
+
+    def test_options_type(self):
+        with pytest.raises(TypeError):
+            dh.track(brown, jnp.zeros(5), options=3)
+        r = dh.track(brown, jnp.zeros(5), options=dict(rtol=5e-5, atol=5e-5))
+        assert bool(r.success)
