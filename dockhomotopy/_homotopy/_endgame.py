@@ -1,10 +1,12 @@
 """Landing exactly on alpha = 1 (after HOMPACK's ROOTNF).
 
 Once a step has carried the curve across alpha = 1, the bracketing points (s0, y0) and
-(s1, y1) and their tangents define a Hermite cubic. A scalar Newton (secant-safeguarded)
-iteration on that cubic finds the arc length where alpha = 1; the interpolated w there is
-polished by Newton's method on F(w) = rho(1, w) with alpha held at exactly 1. The answer is
-then verified by a fresh evaluation of the residual.
+(s1, y1) and their tangents define a Hermite cubic. Bisection on that cubic estimates the arc length where alpha = 1; the interpolated point is
+corrected back onto the curve by normal-flow Newton steps (well conditioned, since the
+homotopy's Jacobian keeps full rank along the curve even where dF/dw is nearly singular) and
+replaces the bracket end on its side of alpha = 1. A few such chord iterations shrink the
+bracket; then w is polished by Newton's method on F(w) = rho(1, w) with alpha held at
+exactly 1, and the answer is verified by a fresh evaluation of the residual.
 """
 
 from __future__ import annotations
@@ -17,10 +19,11 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ._interpolation import hermite
-from ._linalg import square_solve
+from ._linalg import newton_and_tangent, square_solve
 from ._maps import AbstractHomotopy
 
-_SCALAR_ITERS = 6
+_BISECTIONS = 40
+_CHORD_CORRECTIONS = 2
 
 
 class Landing(eqx.Module):
@@ -32,20 +35,21 @@ class Landing(eqx.Module):
     num_jac: Int[Array, ""]
 
 
-def _alpha_one(s0, y0, yp0, s1, y1, yp1):
-    lam0, lam1 = y0[0], y1[0]
-    span = lam1 - lam0
-    theta = jnp.clip(jnp.where(span != 0, (1 - lam0) / jnp.where(span != 0, span, 1.0), 1.0), 0, 1)
-    sigma = s0 + theta * (s1 - s0)
-    for _ in range(_SCALAR_ITERS):
-        y, yp = hermite(s0, y0, yp0, s1, y1, yp1, sigma)
-        g, gp = y[0] - 1, yp[0]
-        nxt = sigma - g / jnp.where(gp != 0, gp, 1.0)
-        # Stay inside the bracket; fall back to the secant point if Newton leaves it.
-        inside = (gp != 0) & (nxt >= s0) & (nxt <= s1)
-        sigma = jnp.where(inside, nxt, sigma)
-    y, _ = hermite(s0, y0, yp0, s1, y1, yp1, sigma)
-    return y
+def _alpha_one_with_tangent(s0, y0, yp0, s1, y1, yp1):
+    # alpha - 1 changes sign over the bracket, but the cubic need not be monotone there (the
+    # curve may be turning back just past alpha = 1), so bisect: it keeps the sign change.
+    g0 = y0[0] - 1
+
+    def bisect(_, bracket):
+        lo, hi = bracket
+        mid = 0.5 * (lo + hi)
+        g, _ = hermite(s0, y0, yp0, s1, y1, yp1, mid)
+        same = jnp.sign(g[0] - 1) == jnp.sign(g0)
+        return jnp.where(same, mid, lo), jnp.where(same, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, _BISECTIONS, bisect, (s0, s1))
+    y, yp = hermite(s0, y0, yp0, s1, y1, yp1, 0.5 * (lo + hi))
+    return y, yp / jnp.linalg.norm(yp)
 
 
 def land_on_one(
@@ -63,6 +67,7 @@ def land_on_one(
     rtol: float,
     atol: float,
     max_iters: int,
+    chord_iters: int,
     method: str,
 ) -> Landing:
     """The root of F near where the tracked curve crossed alpha = 1.
@@ -74,7 +79,32 @@ def land_on_one(
     `rtol * ||w|| + atol`), `finite`, `residual` ||F(w)||_2, `last_chord` (the distance from
     the previous accepted point to (1, w)), and `num_jac`.
     """
-    guess = _alpha_one(s0, y0, yp0, s1, y1, yp1)
+    y_prev = y0
+
+    def chord_cond(c):
+        i, lo, hi, z = c
+        return crossed & (i < chord_iters) & (jnp.abs(z[0] - 1) > atol)
+
+    def chord_body(c):
+        i, lo, hi, _ = c
+        z, t = _alpha_one_with_tangent(*lo, *hi)
+        for _ in range(_CHORD_CORRECTIONS):
+            r, jac = homotopy.value_and_jacobian(z, a, args)
+            nt = newton_and_tangent(jac, r, t, method)
+            z, t = z - nt.step, nt.tangent
+        ok = jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(t))
+        sigma = lo[0] + jnp.linalg.norm(z - lo[1])
+        point = (sigma, z, t)
+        below = ok & (z[0] < 1)
+        above = ok & (z[0] >= 1)
+        lo = jax.tree_util.tree_map(lambda p, q: jnp.where(below, p, q), point, lo)
+        hi = jax.tree_util.tree_map(lambda p, q: jnp.where(above, p, q), point, hi)
+        z = jnp.where(ok, z, hi[1])
+        return i + 1, lo, hi, z
+
+    chord0 = (jnp.zeros((), jnp.int32), (s0, y0, yp0), (s1, y1, yp1), y1)
+    chords, lo, hi, z = jax.lax.while_loop(chord_cond, chord_body, chord0)
+    guess, _ = _alpha_one_with_tangent(*lo, *hi)
     w0 = jnp.where(crossed, guess[1:], y1[1:])
 
     def cond(c):
@@ -101,6 +131,6 @@ def land_on_one(
         converged=converged,
         finite=finite,
         residual=jnp.where(jnp.isfinite(residual), residual, jnp.inf),
-        last_chord=jnp.linalg.norm(y_end - y0),
-        num_jac=k,
+        last_chord=jnp.linalg.norm(y_end - y_prev),
+        num_jac=k + _CHORD_CORRECTIONS * chords,
     )

@@ -107,6 +107,9 @@ class NormalFlow(eqx.Module):
     - `linear_solver`: "lu" (augmented-matrix Gaussian elimination, vectorised; the default)
         or "qr" (HOMPACK's QR of the transposed Jacobian). Both are exact.
     - `endgame_iters`: Newton iterations allowed at alpha = 1.
+    - `endgame_chords`: at most this many chord iterations on the curve (each two
+        normal-flow corrections) shrink the bracket around alpha = 1 before the Newton
+        polish; they stop early once alpha is within `answer_atol` of 1.
     """
 
     rtol: float = 1e-4
@@ -132,6 +135,7 @@ class NormalFlow(eqx.Module):
     record: int = 0
     linear_solver: str = eqx.field(static=True, default="lu")
     endgame_iters: int = 8
+    endgame_chords: int = 3
 
     def __check_init__(self):
         positive = dict(
@@ -165,7 +169,7 @@ class NormalFlow(eqx.Module):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"NormalFlow: `{name}` must be an integer >= 1, got {value!r}")
-        for name in ("restarts", "record"):
+        for name in ("restarts", "record", "endgame_chords"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):
                 raise ValueError(f"NormalFlow: `{name}` must be an integer >= 0, got {value!r}")
@@ -457,6 +461,7 @@ class NormalFlow(eqx.Module):
             rtol=self.answer_rtol,
             atol=self.answer_atol,
             max_iters=self.endgame_iters,
+            chord_iters=self.endgame_chords,
             method=self.linear_solver,
         )
         crossed = state.crossed
