@@ -5,11 +5,11 @@ gives both the unit tangent t (A t = 0, oriented along a reference direction) an
 minimum-norm (Moore-Penrose) Newton step A^+ r.
 
 Two factorisations are offered. "qr" is HOMPACK's: a QR of A^T. "lu" factors the square
-augmented matrix [A; t_ref^T] by Gaussian elimination with partial pivoting, written out in
-jax.numpy so that under `vmap` it vectorises across lanes instead of calling LAPACK once per
-lane. Both give the same exact quantities: the tangent solves [A; t_ref^T] x = e_{n+1}, and
-the min-norm step is any solution of A dz = r with its component along the null vector t
-removed.
+augmented matrix [A; t_ref^T] with partial pivoting, about half the cost of the QR for the
+small systems here (measured on CPU for n = 9 under vmap: 1.4 us against 2.5 us per lane;
+written-out elimination in jax.numpy was slower than either). Both give the same exact
+quantities: the tangent solves [A; t_ref^T] x = e_{n+1}, and the min-norm step is any
+solution of A dz = r with its component along the null vector t removed.
 """
 
 from __future__ import annotations
@@ -19,10 +19,6 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
 
-# Past this size the written-out elimination costs more to compile than it saves at run time.
-_UNROLL_MAX = 40
-
-
 class NewtonTangent(eqx.Module):
     step: Float[Array, " n1"]
     tangent: Float[Array, " n1"]
@@ -30,45 +26,14 @@ class NewtonTangent(eqx.Module):
 
 
 def lu_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
-    """Solves m x = b by Gaussian elimination with partial pivoting.
+    """Solves m x = b by LU with partial pivoting (LAPACK's getrf/getrs on the CPU).
 
     **Returns:** `(x, rcond)` where `rcond` = min |pivot| / max |pivot| (0 when singular).
     """
-    size = m.shape[0]
-    if size > _UNROLL_MAX:
-        pivots = jnp.abs(jnp.diagonal(jsl.lu(m)[2]))
-        x = jnp.linalg.solve(m, b)
-        return x, jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(m.dtype).tiny)
-    idx = jnp.arange(size)
-    dtype = m.dtype
-    pmin = jnp.asarray(jnp.inf, dtype)
-    pmax = jnp.asarray(0.0, dtype)
-    for k in range(size):
-        col = jnp.where(idx >= k, jnp.abs(m[:, k]), -1.0)
-        p = jnp.argmax(col)
-        # Swap rows k and p with dense arithmetic (vectorises under vmap, unlike a gather).
-        onehot_p = (idx == p).astype(dtype)
-        diff = (idx == k).astype(dtype) - onehot_p
-        row_p_m = jnp.sum(onehot_p[:, None] * m, axis=0)
-        row_p_b = jnp.sum(onehot_p[:, None] * b, axis=0)
-        m = m + diff[:, None] * (row_p_m - m[k])[None, :]
-        b = b + diff[:, None] * (row_p_b - b[k])[None, :]
-        piv = m[k, k]
-        apiv = jnp.abs(piv)
-        pmin = jnp.minimum(pmin, apiv)
-        pmax = jnp.maximum(pmax, apiv)
-        safe = jnp.where(apiv > 0, piv, 1.0)
-        f = jnp.where(idx > k, m[:, k] / safe, 0.0)
-        m = m - f[:, None] * m[k][None, :]
-        b = b - f[:, None] * b[k][None, :]
-    x = jnp.zeros_like(b)
-    for k in reversed(range(size)):
-        piv = m[k, k]
-        safe = jnp.where(piv != 0, piv, 1.0)
-        xk = (b[k] - jnp.sum(m[k][:, None] * x, axis=0)) / safe
-        x = x.at[k].set(xk)
-    rcond = pmin / jnp.maximum(pmax, jnp.finfo(dtype).tiny)
-    return x, rcond
+    lu, piv = jsl.lu_factor(m)
+    pivots = jnp.abs(jnp.diagonal(lu))
+    x = jsl.lu_solve((lu, piv), b)
+    return x, jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(m.dtype).tiny)
 
 
 def _newton_tangent_lu(jac, r, t_ref):
