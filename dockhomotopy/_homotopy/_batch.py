@@ -4,6 +4,10 @@ Under `vmap` a `while_loop` runs until its slowest lane ends. So the batch is tr
 pool of `width` slots: each round advances every slot by at most `chunk` steps, then each slot
 whose path has ended takes the next waiting anchor. A few long paths then cost about their own
 length times the pool width, not times the whole batch. All of it is one compiled loop.
+
+Over several devices (`jax.devices()`: GPUs, or host devices with
+`XLA_FLAGS=--xla_force_host_platform_device_count=K`) the anchors are split evenly with
+`jax.shard_map`, and each device runs its own pool on its share.
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ def run_pool(
     width = min(width, num)
     hom = stop_gradient_arrays(homotopy)
     args_nd = stop_gradient_arrays(args)
-    states = jax.vmap(solver.init, in_axes=(None, 0, None))(hom, anchors, args_nd)
+    states = jax.vmap(lambda a: solver.init(hom, a, args_nd))(anchors)
 
     def advance(state, a):
         def cond(carry):
@@ -82,15 +86,44 @@ def run_pool(
     slots = jnp.arange(width)
     carry = (states, slots, jnp.asarray(width, slots.dtype))
     states, _, _ = jax.lax.while_loop(pool_cond, pool_body, carry)
-    results = jax.vmap(solver.postprocess, in_axes=(None, 0, None, 0))(
-        hom, anchors, args_nd, states
-    )
-    return jax.vmap(with_implicit_derivative, in_axes=(0, None, 0, None))(
-        results, homotopy, anchors, args
-    )
+    results = jax.vmap(lambda a, st: solver.postprocess(hom, a, args_nd, st))(anchors, states)
+    return jax.vmap(lambda r, a: with_implicit_derivative(r, homotopy, a, args))(results, anchors)
 
 
 _run_pool_jit = eqx.filter_jit(run_pool)
+
+
+@eqx.filter_jit
+def _run_sharded(solver, homotopy, anchors, args, width, chunk, mesh):
+    spec = jax.sharding.PartitionSpec("lanes")
+    replicated = jax.sharding.PartitionSpec()
+    dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
+
+    def local(anchors, dynamic):
+        homotopy, args = eqx.combine(dynamic, static)
+        return run_pool(solver, homotopy, anchors, args, width, chunk)
+
+    return jax.shard_map(
+        local, mesh=mesh, in_specs=(spec, replicated), out_specs=spec, check_vma=False
+    )(anchors, dynamic)
+
+
+def _sharded(solver, homotopy, anchors, args, width, chunk, devices):
+    num = anchors.shape[0]
+    pad = (-num) % len(devices)
+    padded = jnp.concatenate([anchors, jnp.repeat(anchors[-1:], pad, axis=0)])
+    mesh = jax.make_mesh(
+        (len(devices),), ("lanes",), axis_types=(jax.sharding.AxisType.Auto,), devices=devices
+    )
+    lanes = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("lanes"))
+    everywhere = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
+    dynamic = jax.device_put(dynamic, everywhere)
+    homotopy, args = eqx.combine(dynamic, static)
+    out = _run_sharded(
+        solver, homotopy, jax.device_put(padded, lanes), args, width, chunk, mesh
+    )
+    return jax.tree_util.tree_map(lambda x: x[:num], out)
 
 
 def track_batch(
@@ -100,8 +133,9 @@ def track_batch(
     *,
     options: NormalFlow | dict | None = None,
     homotopy: AbstractHomotopy | None = None,
-    width: int = 512,
+    width: int = 256,
     chunk: int = 8,
+    devices=None,
 ) -> TrackResult:
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
@@ -114,6 +148,9 @@ def track_batch(
     - `anchors`: `Float[Array, "N n"]`, one anchor per row.
     - `width`: how many paths advance side by side (lanes of the vectorised step).
     - `chunk`: steps each lane takes between refills of finished lanes.
+    - `devices`: the devices to spread the batch over; default `jax.devices()`. With more
+        than one, the anchors are split evenly (padded with copies of the last anchor,
+        whose results are dropped) and each device tracks its share.
 
     **Returns:**
 
@@ -127,4 +164,7 @@ def track_batch(
         if not (isinstance(value, int) and value >= 1):
             raise ValueError(f"`{name}` must be an integer >= 1, got {value!r}")
     check_map(hom, anchors[0], args)
-    return _run_pool_jit(solver, hom, anchors, args, width, chunk)
+    devices = tuple(jax.devices() if devices is None else devices)
+    if len(devices) <= 1:
+        return _run_pool_jit(solver, hom, anchors, args, width, chunk)
+    return _sharded(solver, hom, anchors, args, width, chunk, devices)

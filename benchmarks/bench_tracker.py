@@ -1,0 +1,77 @@
+"""Throughput of `track_batch` on Brown's almost-linear function (n = 5 and 50) for 1, 64,
+1024 and 8192 anchors, with compilation timed apart. Writes results/tracker.json.
+
+    python benchmarks/bench_tracker.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import dockhomotopy as dh
+
+try:
+    from ._common import table, timed, write_json
+except ImportError:  # run as a script
+    from _common import table, timed, write_json
+
+
+def brown(x, args=None):
+    n = x.shape[0]
+    first = jnp.prod(x) - 1.0
+    return jnp.concatenate([first[None], x[1:] + jnp.sum(x) - (n + 1)])
+
+
+# Anchor boxes: U[-1, 1]^5 for n = 5; for n = 50 the curves from U[-1, 1]^50 wander to
+# ||w|| ~ 1e3 at alpha ~ 1e-3 (the 50-fold product in F1), so the box is U[-0.1, 0.1]^50.
+BOX = {5: 1.0, 50: 0.1}
+
+
+def run(sizes=(5, 50), batches=(1, 64, 1024, 8192)) -> list[dict]:
+    options = dh.NormalFlow(rtol=5e-5, atol=5e-5)
+    rows = []
+    for n in sizes:
+        for num in batches:
+            box = BOX.get(n, 1.0)
+            key = jax.random.PRNGKey(num)
+            anchors = jax.random.uniform(key, (num, n), minval=-box, maxval=box)
+            result, first, warm = timed(
+                lambda a=anchors: dh.track_batch(brown, a, options=options)
+            )
+            ok = np.asarray(result.success)
+            rows.append(
+                {
+                    "n": n,
+                    "box": box,
+                    "anchors": num,
+                    "compile_s": max(first - warm, 0.0),
+                    "run_s": warm,
+                    "us_per_path": warm / num * 1e6,
+                    "paths_per_s": num / warm,
+                    "success": float(ok.mean()),
+                    "mean_jac": float(np.mean(np.asarray(result.num_jac))),
+                    "max_residual": float(np.max(np.asarray(result.residual)[ok])) if ok.any() else None,
+                }
+            )
+            print(rows[-1], flush=True)
+    return rows
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="small batches only")
+    opts = parser.parse_args()
+    batches = (1, 64) if opts.quick else (1, 64, 1024, 8192)
+    rows = run(batches=batches)
+    path = write_json("tracker", {"problem": "Brown almost-linear, anchors U[-box,box]^n", "rows": rows})
+    cols = ["n", "box", "anchors", "compile_s", "run_s", "us_per_path", "success", "mean_jac"]
+    print(table(rows, cols))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
