@@ -6,19 +6,51 @@ import jax as _jax
 # Answers are checked to 1e-10 residuals: the package computes in float64.
 _jax.config.update("jax_enable_x64", True)
 
+# The homotopy tracker (problem-agnostic).
+# Experiments: many anchors, sweeps, analysis of what was found.
+from ._analysis import Solution as Solution
+from ._examples import example1 as example1
+from ._examples import example1_args as example1_args
+from ._examples import example2 as example2
+from ._examples import example2_args as example2_args
+from ._examples import example3 as example3
+from ._examples import weighted_example as weighted_example
 from ._homotopy._batch import track_batch as track_batch
-from ._homotopy._maps import (
-    AbstractHomotopy as AbstractHomotopy,
-    CustomHomotopy as CustomHomotopy,
-    FixedPointHomotopy as FixedPointHomotopy,
-)
+from ._homotopy._maps import AbstractHomotopy as AbstractHomotopy
+from ._homotopy._maps import CustomHomotopy as CustomHomotopy
+from ._homotopy._maps import FixedPointHomotopy as FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow as NormalFlow
-from ._homotopy._results import (
-    RESULTS as RESULTS,
-    Curve as Curve,
-    TrackResult as TrackResult,
-    count_results as count_results,
-)
+from ._homotopy._results import RESULTS as RESULTS
+from ._homotopy._results import Curve as Curve
+from ._homotopy._results import TrackResult as TrackResult
+from ._homotopy._results import count_results as count_results
 from ._homotopy._track import track as track
+
+# The optimal-control formulation (the paper's Section 2) and the paper's robot and targets.
+from ._ocp import AbstractLagrangian as AbstractLagrangian
+from ._ocp import DockingProblem as DockingProblem
+from ._ocp import Endpoint as Endpoint
+from ._ocp import EulerLagrange as EulerLagrange
+from ._ocp import FunctionLagrangian as FunctionLagrangian
+from ._ocp import Shooting as Shooting
+from ._ocp import SquaredSpeed as SquaredSpeed
+from ._ocp import TerminalRank as TerminalRank
+from ._ocp import Trajectory as Trajectory
+from ._ocp import TrivialDockingProblem as TrivialDockingProblem
+from ._ocp import Unknowns as Unknowns
+from ._ocp import WeightedSpeed as WeightedSpeed
+from ._ocp import independent_problem as independent_problem
+from ._ocp import link_cosine_mass as link_cosine_mass
+from ._ocp import terminal_rank as terminal_rank
+from ._robots import AbstractRobot as AbstractRobot
+from ._robots import PlanarManipulator as PlanarManipulator
+from ._solve import SolveReport as SolveReport
+from ._solve import SweepTable as SweepTable
+from ._solve import draw_anchors as draw_anchors
+from ._solve import solve as solve
+from ._solve import sweep as sweep
+from ._targets import AbstractTarget as AbstractTarget
+from ._targets import FunctionTarget as FunctionTarget
+from ._targets import LinearTarget as LinearTarget
 
 __version__ = "0.1.0"

@@ -120,9 +120,7 @@ def _sharded(solver, homotopy, anchors, args, width, chunk, devices):
     dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
     dynamic = jax.device_put(dynamic, everywhere)
     homotopy, args = eqx.combine(dynamic, static)
-    out = _run_sharded(
-        solver, homotopy, jax.device_put(padded, lanes), args, width, chunk, mesh
-    )
+    out = _run_sharded(solver, homotopy, jax.device_put(padded, lanes), args, width, chunk, mesh)
     return jax.tree_util.tree_map(lambda x: x[:num], out)
 
 

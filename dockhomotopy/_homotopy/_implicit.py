@@ -1,5 +1,10 @@
 """Derivatives of an answer with respect to `args`, by the implicit function theorem at the
-root: dw/dargs = -(dF/dw)^-1 dF/dargs. Nothing is differentiated through the tracking loop."""
+root: dw/dargs = -(dF/dw)^-1 dF/dargs. Nothing is differentiated through the tracking loop.
+
+The rule builds dF/dargs as a matrix with forward mode and applies it to the tangent. The
+tangent map is then a matrix product, which JAX can transpose, so `jax.grad` works even when
+F itself supports only forward mode (diffrax's `ForwardMode` adjoint, as in the shooting
+residuals)."""
 
 from __future__ import annotations
 
@@ -12,6 +17,63 @@ def stop_gradient_arrays(tree):
     """`lax.stop_gradient` on the array leaves of any pytree (Modules included)."""
     dynamic, static = eqx.partition(tree, eqx.is_array)
     return eqx.combine(jax.lax.stop_gradient(dynamic), static)
+
+
+def _apply(jacobians, tangents, out_ndim: int):
+    """Sum over leaves of J_leaf . t_leaf, skipping leaves without a tangent."""
+    total = None
+    for jac, tan in zip(jax.tree_util.tree_leaves(jacobians), jax.tree_util.tree_leaves(tangents)):
+        term = jnp.tensordot(jac, tan, axes=jnp.ndim(tan)) if jnp.ndim(tan) else jac * tan
+        total = term if total is None else total + term
+    return total
+
+
+def _float_part(tree):
+    return eqx.partition(tree, lambda x: eqx.is_inexact_array(x))
+
+
+def forward_differentiable(fn):
+    """Wraps `fn(w, args) -> array` so that `jax.grad` works through it even when `fn`
+    supports only forward-mode autodiff: its derivatives are computed as Jacobians with
+    `jax.jacfwd` and applied as matrix products.
+
+    Meant for small inputs (a root w and a handful of parameters), as here.
+
+    **Arguments:**
+
+    - `fn`: `fn(w, args)` with `w` a 1-D array and `args` any pytree.
+
+    **Returns:** a function with the same signature and values.
+    """
+
+    @eqx.filter_custom_jvp
+    def wrapped(w, args):
+        return fn(w, args)
+
+    @wrapped.def_jvp
+    def _jvp(primals, tangents):
+        w, args = primals
+        t_w, t_args = tangents
+        out = fn(w, args)
+        dyn, static = _float_part(args)
+        tangent = jnp.zeros_like(out)
+        if t_w is not None:
+            tangent = tangent + jax.jacfwd(lambda v: fn(v, args))(w) @ t_w
+        if t_args is not None:
+            t_dyn, _ = _float_part(t_args)
+            leaves = [t for t in jax.tree_util.tree_leaves(t_dyn) if t is not None]
+            if leaves:
+                jacs = jax.jacfwd(lambda d: fn(w, eqx.combine(d, static)))(dyn)
+                t_dyn = jax.tree_util.tree_map(
+                    lambda d, t: jnp.zeros_like(d) if t is None else t,
+                    dyn,
+                    t_dyn,
+                    is_leaf=lambda x: x is None,
+                )
+                tangent = tangent + _apply(jacs, t_dyn, jnp.ndim(out))
+        return out, tangent
+
+    return wrapped
 
 
 @eqx.filter_custom_jvp
@@ -30,6 +92,7 @@ def _implicit_root_jvp(primals, tangents, *, homotopy):
     w = jax.lax.stop_gradient(w)
     if t_args is None or all(t is None for t in jax.tree_util.tree_leaves(t_args)):
         return w, jnp.zeros_like(w)
-    _, df = eqx.filter_jvp(lambda ar: homotopy.target(w, a, ar), (args,), (t_args,))
+    target = forward_differentiable(lambda v, ar: homotopy.target(v, a, ar))
+    _, df = eqx.filter_jvp(lambda ar: target(w, ar), (args,), (t_args,))
     jac = jax.jacfwd(lambda v: homotopy.target(v, a, args))(w)
     return w, -jnp.linalg.solve(jac, df)

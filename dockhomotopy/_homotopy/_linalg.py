@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
 
+
 class NewtonTangent(eqx.Module):
     step: Float[Array, " n1"]
     tangent: Float[Array, " n1"]

@@ -1,0 +1,336 @@
+"""The experiments people run: many anchors on one problem (`solve`) and sweeps over a
+parameter carried in `args` (`sweep`). Built only on the public tracker and problem APIs."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import PyTree
+
+from ._analysis import Solution, angular_mask, distinct_roots, relate, to_json
+from ._homotopy._batch import track_batch
+from ._homotopy._normal_flow import NormalFlow
+from ._homotopy._results import TrackResult
+
+RESIDUAL_TOL = 1e-10
+
+
+@dataclasses.dataclass
+class SolveReport:
+    """What `solve` found.
+
+    **Attributes:**
+
+    - `anchors`: how many anchors were tracked.
+    - `reached`: how many paths ended at a verified solution (alpha = 1, a fresh residual
+        within tolerance, t_f > 0).
+    - `results`: count per outcome: the tracker's `RESULTS` codes, with two more:
+        "unverified" (the tracker reported success but the fresh residual failed) and
+        "nonphysical" (a root with t_f <= 0). Counts add up to `anchors`.
+    - `solutions`: the distinct solutions, sorted by cost.
+    - `track`: the raw batched `TrackResult`.
+    """
+
+    anchors: int
+    reached: int
+    results: dict[str, int]
+    solutions: list[Solution]
+    track: TrackResult
+
+    @property
+    def best(self) -> Solution | None:
+        """The lowest-cost solution (None if no path reached one)."""
+        return self.solutions[0] if self.solutions else None
+
+    @property
+    def success_rate(self) -> float:
+        return self.reached / max(self.anchors, 1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "anchors": self.anchors,
+            "reached": self.reached,
+            "results": dict(self.results),
+            "solutions": [s.to_dict() for s in self.solutions],
+        }
+
+    def to_json(self) -> str:
+        return to_json(self.to_dict())
+
+    def summary(self) -> str:
+        """A short plain-text table of the solutions."""
+        lines = [
+            f"{self.reached}/{self.anchors} anchors reached a verified solution; "
+            + ", ".join(f"{k}: {v}" for k, v in self.results.items() if v),
+            f"{'#':>3} {'t_f':>10} {'cost':>12} {'count':>6} {'residual':>10}  kind",
+        ]
+        for i, s in enumerate(self.solutions):
+            rel = ", ".join(f"{r} of #{j}" for j, r in s.related)
+            lines.append(
+                f"{i:>3} {s.t_f:>10.6f} {s.cost:>12.6f} {s.count:>6d} {s.residual:>10.1e}  "
+                f"{s.kind}" + (f" ({rel})" if rel else "")
+            )
+        return "\n".join(lines)
+
+
+def draw_anchors(problem, num_anchors: int, key, anchor_box=None) -> jax.Array:
+    """Anchors uniform in a box.
+
+    **Arguments:**
+
+    - `problem`: gives `num_unknowns` and `default_anchor_box()`.
+    - `num_anchors`: N.
+    - `key`: a `jax.random` key (the draw is deterministic for a given key).
+    - `anchor_box`: `(low, high)` arrays of shape `(num_unknowns,)`, or a function
+        `(key, num_anchors) -> (N, num_unknowns)` array; default the problem's box.
+
+    **Returns:** `Float[Array, "N num_unknowns"]`.
+    """
+    if callable(anchor_box):
+        return jnp.asarray(anchor_box(key, num_anchors), jnp.float64)
+    low, high = problem.default_anchor_box() if anchor_box is None else anchor_box
+    low = jnp.broadcast_to(jnp.asarray(low, jnp.float64), (problem.num_unknowns,))
+    high = jnp.broadcast_to(jnp.asarray(high, jnp.float64), (problem.num_unknowns,))
+    if not bool(jnp.all(high > low)):
+        raise ValueError(f"anchor_box: need high > low everywhere, got {low} and {high}")
+    return jax.random.uniform(key, (num_anchors, problem.num_unknowns), jnp.float64, low, high)
+
+
+@eqx.filter_jit
+def _verify(problem, ws, args):
+    res = jax.vmap(problem.residual, in_axes=(0, None))(ws, args)
+    ends = jax.vmap(problem.endpoint, in_axes=(0, None))(ws, args)
+    return jnp.linalg.norm(res, axis=1), ends
+
+
+@eqx.filter_jit
+def _reduced_hessians(problem, ws, args):
+    return jax.vmap(problem.reduced_hessian, in_axes=(0, None))(ws, args)
+
+
+def second_order_kind(hessian: np.ndarray, rtol: float = 1e-7) -> str:
+    """ "minimum", "maximum", "saddle" or "degenerate" from a reduced Hessian's eigenvalues."""
+    eig = np.linalg.eigvalsh(0.5 * (hessian + hessian.T))
+    if eig.size == 0:
+        return "minimum"
+    scale = max(float(np.max(np.abs(eig))), 1e-300)
+    positive, negative = eig > rtol * scale, eig < -rtol * scale
+    if positive.any() and negative.any():
+        return "saddle"
+    if positive.all():
+        return "minimum"
+    if negative.all():
+        return "maximum"
+    return "degenerate"
+
+
+def solve(
+    problem,
+    args: PyTree,
+    *,
+    num_anchors: int = 256,
+    key=None,
+    anchor_box=None,
+    anchors=None,
+    options: NormalFlow | dict | None = None,
+    residual_tol: float = RESIDUAL_TOL,
+    classify: bool = True,
+    width: int = 256,
+    devices=None,
+) -> SolveReport:
+    """Tracks the homotopy from many random anchors and reports the solutions reached.
+
+    **Arguments:**
+
+    - `problem`: a `DockingProblem` (anything with `residual(w, args)`, `num_unknowns`,
+        `default_anchor_box()`, `endpoint(w, args)` and, for the second-order check,
+        `reduced_hessian(w, args)`).
+    - `args`: the problem's parameters.
+    - `num_anchors`: how many anchors to draw (ignored when `anchors` is given).
+    - `key`: `jax.random` key for the draw; default `PRNGKey(0)`, so results repeat.
+    - `anchor_box`: see `draw_anchors`; default q_dot(0) and multipliers in [-1, 1] and
+        t_f in [0.5, 3].
+    - `anchors`: an explicit `(N, num_unknowns)` array of anchors instead of a draw.
+    - `options`: tracking options (`NormalFlow`).
+    - `residual_tol`: the largest ||F(w)|| of a verified solution.
+    - `classify`: run the second-order check on each distinct solution.
+    - `width`, `devices`: as for `track_batch` (batches spread over all devices).
+
+    **Returns:** a `SolveReport`. Every solution in it was verified by a fresh evaluation
+    of the residual outside the tracker; a path that fails verification is counted as a
+    failure, never as a solution.
+    """
+    if anchors is None:
+        if not (isinstance(num_anchors, int) and num_anchors >= 1):
+            raise ValueError(f"num_anchors must be an integer >= 1, got {num_anchors!r}")
+        key = jax.random.PRNGKey(0) if key is None else key
+        anchors = draw_anchors(problem, num_anchors, key, anchor_box)
+    r = track_batch(problem.residual, anchors, args, options=options, width=width, devices=devices)
+    norms, ends = _verify(problem, r.w, args)
+    norms = np.asarray(norms)
+    t_f = np.asarray(ends.t_f)
+    success = np.asarray(r.success)
+    finite = np.isfinite(norms) & np.all(np.isfinite(np.asarray(r.w)), axis=1)
+    root = success & finite & (norms <= residual_tol)
+    verified = root & (t_f > 0)
+
+    results = r.counts()
+    results["successful"] = int(verified.sum())
+    results["unverified"] = int((success & ~root).sum())
+    results["nonphysical"] = int((root & ~verified).sum())
+
+    ws = np.asarray(r.w)
+    index = np.flatnonzero(verified)
+    solutions = []
+    q_f, cost = np.asarray(ends.q_f), np.asarray(ends.cost)
+    for group in distinct_roots(ws[index]):
+        members = index[group]
+        rep = members[np.argmin(norms[members])]
+        solutions.append(
+            Solution(
+                w=ws[rep],
+                t_f=float(t_f[rep]),
+                cost=float(cost[rep]),
+                q_f=q_f[rep],
+                residual=float(norms[rep]),
+                count=int(members.size),
+                anchors=members,
+            )
+        )
+    solutions.sort(key=lambda s: s.cost)
+    if classify and solutions and hasattr(problem, "reduced_hessian"):
+        reps = jnp.asarray(np.stack([s.w for s in solutions]))
+        for s, h in zip(solutions, np.asarray(_reduced_hessians(problem, reps, args))):
+            s.kind = second_order_kind(h)
+    relate(solutions, angular_mask(problem))
+    return SolveReport(
+        anchors=int(anchors.shape[0]),
+        reached=int(verified.sum()),
+        results=results,
+        solutions=solutions,
+        track=r,
+    )
+
+
+@dataclasses.dataclass
+class SweepTable:
+    """One row per (parameter value, solution), plus one summary per parameter value.
+
+    **Attributes:**
+
+    - `parameter`: the swept parameter's name.
+    - `rows`: dicts with the parameter value, `rank` (0 = lowest cost), `tf`, `cost`,
+        `count`, `kind`, `residual`, and `qf_0`, `qf_1`, ...
+    - `summaries`: per value: `anchors`, `reached`, `results`.
+    - `reports`: the `SolveReport` of each value.
+    """
+
+    parameter: str
+    rows: list[dict]
+    summaries: list[dict]
+    reports: list[SolveReport]
+
+    def best(self) -> list[dict]:
+        """The lowest-cost row of each parameter value."""
+        return [r for r in self.rows if r["rank"] == 0]
+
+    def to_csv(self, path) -> Path:
+        path = Path(path)
+        if not self.rows:
+            path.write_text(f"{self.parameter}\n")
+            return path
+        fields = list(self.rows[0].keys())
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows(self.rows)
+        return path
+
+    def to_json(self, path=None) -> str:
+        text = to_json(
+            {"parameter": self.parameter, "rows": self.rows, "summaries": self.summaries}
+        )
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+
+def sweep(
+    problem,
+    make_args: Callable[[float], PyTree],
+    values: Sequence[float],
+    *,
+    parameter: str = "value",
+    num_anchors: int = 128,
+    key=None,
+    continuation: bool = False,
+    progress: bool = True,
+    **solve_kwargs,
+) -> SweepTable:
+    """`solve` at each parameter value, with one compiled solver for the whole sweep.
+
+    **Arguments:**
+
+    - `problem`: as for `solve`.
+    - `make_args`: `value -> args` (e.g. `example1_args` for beta in degrees); every value
+        must give arrays of the same shapes, so nothing recompiles.
+    - `values`: the parameter values.
+    - `parameter`: the name of the parameter in the table.
+    - `num_anchors`, `key`: fresh anchors per value (the same key is split per value).
+    - `continuation`: also start from the previous value's solutions (natural-parameter
+        continuation): they replace the first anchors of the next value's draw, so the
+        batch shape, and the compiled program, stay the same.
+    - `progress`: show a progress bar.
+    - `solve_kwargs`: passed on to `solve`.
+
+    **Returns:** a `SweepTable`.
+    """
+    from tqdm.auto import tqdm
+
+    key = jax.random.PRNGKey(0) if key is None else key
+    rows, summaries, reports = [], [], []
+    previous: list[Solution] = []
+    bar = tqdm(list(values), desc=f"sweep over {parameter}", disable=not progress)
+    for i, value in enumerate(bar):
+        args = make_args(value)
+        anchors = draw_anchors(
+            problem, num_anchors, jax.random.fold_in(key, i), solve_kwargs.get("anchor_box")
+        )
+        if continuation and previous:
+            seeds = np.stack([s.w for s in previous])[:num_anchors]
+            anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
+        kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
+        report = solve(problem, args, anchors=anchors, **kwargs)
+        reports.append(report)
+        previous = report.solutions
+        summaries.append(
+            {
+                parameter: float(value),
+                "anchors": report.anchors,
+                "reached": report.reached,
+                "results": report.results,
+            }
+        )
+        for rank, s in enumerate(report.solutions):
+            row = {
+                parameter: float(value),
+                "rank": rank,
+                "tf": s.t_f,
+                "cost": s.cost,
+                "count": s.count,
+                "kind": s.kind,
+                "residual": s.residual,
+            }
+            row.update({f"qf_{j}": float(x) for j, x in enumerate(s.q_f)})
+            rows.append(row)
+        if report.best is not None:
+            bar.set_postfix(tf=f"{report.best.t_f:.4f}", found=len(report.solutions))
+    return SweepTable(parameter=parameter, rows=rows, summaries=summaries, reports=reports)

@@ -1,0 +1,217 @@
+"""`solve`, `sweep`, verification of every reported solution, sharding over devices, and
+derivatives of solutions by the implicit function theorem."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dockhomotopy as dh
+from dockhomotopy._homotopy._implicit import forward_differentiable
+from tests.helpers import brown
+
+
+class BrownProblem(eqx.Module):
+    """A stand-in problem: Brown's function shifted by args["c"]; 'q_f' is w, 't_f' is w[-1]."""
+
+    num_unknowns: int = 5
+
+    def residual(self, w, args):
+        return brown(w) - args["c"]
+
+    def default_anchor_box(self):
+        return -np.ones(self.num_unknowns), np.ones(self.num_unknowns)
+
+    def endpoint(self, w, args):
+        return dh.Endpoint(q_f=w, qdot_f=w, t_f=w[-1], cost=jnp.sum(w**2), ok=jnp.array(True))
+
+
+def brown_args(c=0.0):
+    return {"c": jnp.asarray(c, jnp.float64)}
+
+
+@pytest.fixture(scope="module")
+def example1_report():
+    problem, args = dh.example1(45.0)
+    return problem, args, dh.solve(problem, args, num_anchors=16, key=jax.random.PRNGKey(7))
+
+
+def test_example1_solutions_are_verified(example1_report):
+    problem, args, report = example1_report
+    assert report.anchors == 16
+    assert sum(report.results.values()) == 16
+    assert report.reached >= 15
+    assert report.solutions, "no solution found"
+    ws = jnp.asarray(np.stack([s.w for s in report.solutions]))
+    fresh = jax.jit(jax.vmap(problem.residual, in_axes=(0, None)))(ws, args)
+    assert np.all(np.linalg.norm(np.asarray(fresh), axis=1) <= 1e-10)
+    for s in report.solutions:
+        assert s.residual <= 1e-10 and s.t_f > 0
+    assert sum(s.count for s in report.solutions) == report.reached
+    costs = [s.cost for s in report.solutions]
+    assert costs == sorted(costs)
+    best = report.best
+    assert abs(best.t_f - 0.977) < 5e-3
+    assert best.kind == "minimum"
+    # The cost of a straight-line extremal is |q_dot(0)|^2 t_f.
+    qdot0 = best.w[: problem.num_coordinates]
+    np.testing.assert_allclose(best.cost, np.dot(qdot0, qdot0) * best.t_f, rtol=1e-10)
+
+
+def test_report_serialises(example1_report):
+    _, _, report = example1_report
+    d = report.to_dict()
+    assert set(d) >= {"anchors", "reached", "results", "solutions"}
+    assert set(d["solutions"][0]) >= {"tf", "cost", "qf", "count", "residual", "kind"}
+    assert "t_f" in report.summary()
+
+
+def test_deterministic_for_a_key():
+    p = BrownProblem()
+    a = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(3), classify=False)
+    b = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(3), classify=False)
+    np.testing.assert_array_equal(np.asarray(a.track.w), np.asarray(b.track.w))
+    c = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(4), classify=False)
+    assert not np.array_equal(np.asarray(a.track.w), np.asarray(c.track.w))
+
+
+def test_failed_verification_is_a_failure():
+    # With an impossible residual tolerance no tracker success survives re-verification.
+    p = BrownProblem()
+    report = dh.solve(p, brown_args(), num_anchors=8, residual_tol=1e-300, classify=False)
+    assert report.reached == 0 and report.solutions == []
+    assert report.results["unverified"] == int(np.sum(np.asarray(report.track.success)))
+    assert report.results["unverified"] >= 6
+    assert sum(report.results.values()) == 8
+
+
+def test_deduplicates_and_relates():
+    p = BrownProblem()
+    report = dh.solve(p, brown_args(), num_anchors=32, classify=False)
+    ws = np.stack([s.w for s in report.solutions])
+    for i in range(len(ws)):
+        for j in range(i):
+            assert np.linalg.norm(ws[i] - ws[j]) > 1e-6
+    np.testing.assert_allclose(report.best.w, np.ones(5), atol=1e-10)
+
+
+def test_relations():
+    from dockhomotopy._analysis import Solution, relate
+
+    base = dict(w=np.zeros(3), residual=0.0, count=1)
+    sols = [
+        Solution(t_f=1.0, cost=2.0, q_f=np.array([0.0, 0.5, 1.0]), **base),
+        Solution(t_f=1.0, cost=2.0, q_f=np.array([0.0, 1.0, 0.5]), **base),
+        Solution(t_f=1.0, cost=9.0, q_f=np.array([0.0, 0.5 + 2 * np.pi, 1.0]), **base),
+        Solution(t_f=2.0, cost=2.0, q_f=np.array([0.0, 0.5, 1.0]), **base),
+    ]
+    relate(sols, np.array([False, True, True]))
+    assert (1, "mirror") in sols[0].related and (2, "winding") in sols[0].related
+    assert all(j != 3 for j, _ in sols[0].related)
+    assert sols[3].related == []
+
+
+def test_sweep_table(tmp_path):
+    p = BrownProblem()
+    table = dh.sweep(
+        p,
+        brown_args,
+        [0.0, 0.1],
+        parameter="c",
+        num_anchors=8,
+        continuation=True,
+        progress=False,
+        classify=False,
+    )
+    assert [s["c"] for s in table.summaries] == [0.0, 0.1]
+    best = table.best()
+    assert len(best) == 2
+    # Continuation: the c = 0 root (1, ..., 1) seeded the c = 0.1 run.
+    assert table.reports[1].track.w.shape == (8, 5)
+    np.testing.assert_allclose(np.asarray(table.reports[1].track.w[0]), best[1]["qf_0"], atol=0.5)
+    csv_path = table.to_csv(tmp_path / "sweep.csv")
+    header = csv_path.read_text().splitlines()[0].split(",")
+    assert header[:4] == ["c", "rank", "tf", "cost"]
+    assert len(csv_path.read_text().splitlines()) == 1 + len(table.rows)
+    assert '"rows"' in table.to_json(tmp_path / "sweep.json")
+
+
+def test_bad_solve_arguments():
+    p = BrownProblem()
+    with pytest.raises(ValueError, match="num_anchors"):
+        dh.solve(p, brown_args(), num_anchors=0)
+    with pytest.raises(ValueError, match="high > low"):
+        dh.solve(p, brown_args(), num_anchors=4, anchor_box=(np.ones(5), np.zeros(5)))
+
+
+def test_sharded_over_two_host_devices_matches_one():
+    code = textwrap.dedent(
+        """
+        import jax, numpy as np
+        import dockhomotopy as dh
+        from tests.helpers import brown
+        assert len(jax.devices()) == 2, jax.devices()
+        anchors = jax.random.uniform(jax.random.PRNGKey(5), (11, 5), minval=-1, maxval=1)
+        two = dh.track_batch(brown, anchors)
+        one = dh.track_batch(brown, anchors, devices=jax.devices()[:1])
+        assert np.array_equal(np.asarray(two.success), np.asarray(one.success))
+        assert list(two.result_names()) == list(one.result_names())
+        assert np.max(np.abs(np.asarray(two.w) - np.asarray(one.w))) < 1e-12
+        assert np.array_equal(np.asarray(two.num_jac), np.asarray(one.num_jac))
+        print("OK", int(np.sum(np.asarray(two.success))))
+        """
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.startswith("OK")
+
+
+def test_gradients_of_a_solution_by_implicit_function_theorem(example1_report):
+    problem, args, report = example1_report
+    w0 = jnp.asarray(report.best.w)
+    cost = forward_differentiable(problem.cost)
+
+    def args_of(p):
+        a = dict(args)
+        a["r0"] = a["r0"].at[2].set(p["beta"])
+        a["v"] = p["v"]
+        a["link_lengths"] = p["L"]
+        return a
+
+    @jax.jit
+    def tf_and_cost(p):
+        a = args_of(p)
+        w = dh.track(problem.residual, w0, a).w
+        return jnp.stack([w[-1], cost(w, a)])
+
+    p0 = {"beta": args["r0"][2], "v": args["v"], "L": args["link_lengths"]}
+    jac = jax.jacrev(tf_and_cost)(p0)
+    grad_tf = jax.grad(lambda p: tf_and_cost(p)[0])(p0)
+    np.testing.assert_allclose(np.asarray(grad_tf["beta"]), np.asarray(jac["beta"][0]), rtol=1e-12)
+    h = 1e-5
+    checks = [("beta", None), ("v", 0), ("v", 1), ("L", 0), ("L", 2)]
+    for name, idx in checks:
+
+        def shifted(step, name=name, idx=idx):
+            p = dict(p0)
+            p[name] = p[name] + step if idx is None else p[name].at[idx].add(step)
+            return np.asarray(tf_and_cost(p))
+
+        fd = (shifted(h) - shifted(-h)) / (2 * h)
+        ad = np.asarray(jac[name] if idx is None else jac[name][:, idx])
+        np.testing.assert_allclose(ad, fd, rtol=1e-6, atol=1e-9, err_msg=f"d/d{name}[{idx}]")
