@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 from jaxtyping import PyTree
 
-from ._ocp import DockingProblem, SquaredSpeed, WeightedSpeed
+from ._ocp import DockingProblem, WeightedSpeed
 from ._robots import PlanarManipulator
 from ._targets import LinearTarget
 
@@ -23,8 +23,8 @@ def example1_args(beta_deg=45.0) -> PyTree:
     return _args(jnp.stack([0.0, 10.0, beta]), [10.0, 10.0, 0.0])
 
 
-def example1(beta_deg: float = 45.0, lagrangian=SquaredSpeed()) -> tuple[DockingProblem, PyTree]:
-    """Example 1: Problem 1, pose match with the target of eq. 31, n = 5, m = 3, 14 unknowns.
+def example1(beta_deg: float = 45.0, lagrangian=None) -> tuple[DockingProblem, PyTree]:
+    """Example 1: Problem 1, pose match with the target of eq. 31 (n = 5, m = 3, 9 unknowns).
 
     **Arguments:**
 
@@ -34,7 +34,7 @@ def example1(beta_deg: float = 45.0, lagrangian=SquaredSpeed()) -> tuple[Docking
     **Returns:**
 
     `(problem, args)`. β enters only `args["r0"][2]`, so one compiled residual serves a
-    whole β sweep.
+    whole β sweep. (The paper counts 2n + m + 1 = 14 unknowns: C₀ is known here.)
     """
     problem = DockingProblem(PlanarManipulator(3), LinearTarget(), lagrangian, kind=1)
     return problem, example1_args(beta_deg)
@@ -45,7 +45,7 @@ def example2_args() -> PyTree:
     return _args([0.0, 10.0, 0.0], [10.0, 10.0, 1.0])
 
 
-def example2(independent: bool = True, lagrangian=SquaredSpeed()) -> tuple[DockingProblem, PyTree]:
+def example2(independent: bool = True, lagrangian=None) -> tuple[DockingProblem, PyTree]:
     """Example 2: Problem 2, pose and velocity match with the target of eq. 32.
 
     The paper counts n = 5, m = 3, n + 1 = 2m and calls the case trivial. But with
@@ -77,8 +77,8 @@ def example2(independent: bool = True, lagrangian=SquaredSpeed()) -> tuple[Docki
     return problem, example2_args()
 
 
-def example3(lagrangian=SquaredSpeed()) -> tuple[DockingProblem, PyTree]:
-    """Example 3: Problem 2, position and velocity match only (m = 2), 15 unknowns.
+def example3(lagrangian=None) -> tuple[DockingProblem, PyTree]:
+    """Example 3: Problem 2, position and velocity match only (m = 2), 10 unknowns.
 
     **Arguments:**
 
@@ -88,9 +88,7 @@ def example3(lagrangian=SquaredSpeed()) -> tuple[DockingProblem, PyTree]:
 
     `(problem, args)` for the target of eq. 32.
     """
-    problem = DockingProblem(
-        PlanarManipulator(3), LinearTarget(), lagrangian, kind=2, match=(0, 1)
-    )
+    problem = DockingProblem(PlanarManipulator(3), LinearTarget(), lagrangian, kind=2, match=(0, 1))
     return problem, example2_args()
 
 

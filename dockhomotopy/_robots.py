@@ -118,7 +118,9 @@ class PlanarManipulator(AbstractRobot):
         y = q[1] + jnp.sum(lengths * jnp.sin(angles))
         return jnp.stack([x, y, angles[-1]])
 
-    def joint_positions(self, q: Float[Array, "*batch n"], args: PyTree) -> Float[Array, "*batch k+1 2"]:
+    def joint_positions(
+        self, q: Float[Array, "*batch n"], args: PyTree
+    ) -> Float[Array, "*batch k+1 2"]:
         """Positions of the base and of the end of every link, for drawing the arm.
 
         **Arguments:**

@@ -54,9 +54,12 @@ class LinearTarget(AbstractTarget):
         return jnp.asarray(args[self.position_key]) + jnp.asarray(args[self.velocity_key]) * t
 
     def velocity(self, t: Scalar, args: PyTree) -> Float[Array, " r"]:
-        return jnp.broadcast_to(
-            jnp.asarray(args[self.velocity_key]), jnp.shape(args[self.position_key])
-        ) + 0.0 * t
+        return (
+            jnp.broadcast_to(
+                jnp.asarray(args[self.velocity_key]), jnp.shape(args[self.position_key])
+            )
+            + 0.0 * t
+        )
 
     def acceleration(self, t: Scalar, args: PyTree) -> Float[Array, " r"]:
         return jnp.zeros_like(jnp.asarray(args[self.position_key])) + 0.0 * t
@@ -82,4 +85,6 @@ def as_target(target) -> AbstractTarget:
         return target
     if callable(target):
         return FunctionTarget(target)
-    raise TypeError(f"A target must be an AbstractTarget or a function fn(t, args), got {target!r}.")
+    raise TypeError(
+        f"A target must be an AbstractTarget or a function fn(t, args), got {target!r}."
+    )

@@ -18,6 +18,15 @@ class AbstractLagrangian(eqx.Module):
     def __call__(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree) -> Scalar:
         raise NotImplementedError
 
+    def acceleration(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree):
+        """q̈ of the extremal through (q, q̇) in closed form, or `None` for autodiff.
+
+        Subclasses may override this where the Euler–Lagrange equations have a cheaper
+        form; [`dockhomotopy.EulerLagrange`][] falls back to the general autodiff
+        expression when it returns `None`.
+        """
+        return None
+
 
 class SquaredSpeed(AbstractLagrangian):
     """φ = q̇ᵀq̇, the paper's performance measure (eq. 30).
@@ -28,6 +37,11 @@ class SquaredSpeed(AbstractLagrangian):
     def __call__(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree) -> Scalar:
         del q, args
         return jnp.dot(qdot, qdot)
+
+    def acceleration(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree):
+        # Straight lines: q̈ = 0, so Tsit5's error estimate vanishes and one step suffices.
+        del q, args
+        return jnp.zeros_like(qdot)
 
 
 def link_cosine_mass(q: Float[Array, " n"], args: PyTree) -> Float[Array, "n n"]:
@@ -58,6 +72,14 @@ class WeightedSpeed(AbstractLagrangian):
 
     def __call__(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree) -> Scalar:
         return qdot @ self.mass_matrix(q, args) @ qdot
+
+    def acceleration(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree):
+        # ∂²φ/∂q̇² = 2M and ∂²φ/∂q̇∂q q̇ = 2 (dM/dt) q̇, so the Euler–Lagrange equations read
+        # M q̈ = ½ ∂/∂q (q̇ᵀ M q̇) − (dM/dt) q̇: one JVP of M instead of a Hessian of φ.
+        mass = lambda q_: self.mass_matrix(q_, args)
+        m, mdot = jax.jvp(mass, (q,), (qdot,))
+        force = 0.5 * jax.grad(lambda q_: qdot @ mass(q_) @ qdot)(q)
+        return jnp.linalg.solve(m, force - mdot @ qdot)
 
 
 class FunctionLagrangian(AbstractLagrangian):
@@ -120,8 +142,18 @@ class EulerLagrange(eqx.Module):
 
         **Returns:**
 
-        The acceleration q̈ of the extremal through (q, q̇).
+        The acceleration q̈ of the extremal through (q, q̇): the Lagrangian's own closed
+        form where it has one, otherwise the general autodiff expression.
         """
+        closed_form = self.lagrangian.acceleration(q, qdot, args)
+        if closed_form is not None:
+            return closed_form
+        return self.general_acceleration(q, qdot, args)
+
+    def general_acceleration(
+        self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree
+    ) -> Float[Array, " n"]:
+        """q̈ from the general expression (∂²φ/∂q̇²)⁻¹ (∂φ/∂q − ∂²φ/∂q̇∂q q̇), by autodiff."""
         dphi_dq = jax.grad(self.lagrangian, argnums=0)(q, qdot, args)
         momentum = lambda q_, qd_: self.momentum(q_, qd_, args)
         # ∂²φ/∂q̇∂q q̇ is one Jacobian-vector product; ∂²φ/∂q̇² is n of them.

@@ -121,11 +121,11 @@ class DockingProblem(eqx.Module):
     - `robot`: the kinematics f(q).
     - `target`: the target motion r_t(t, args) (a function is wrapped).
     - `lagrangian`: the running cost φ(q, q̇, args) (a function is wrapped); default
-        φ = q̇ᵀq̇.
+        (`None`) φ = q̇ᵀq̇.
     - `kind`: 1 or 2.
     - `match`: indices of the pose components that must agree.
     - `match_velocity`: indices of the velocity components that must agree (Problem 2).
-    - `shooting`: the integration options.
+    - `shooting`: the integration options; default (`None`) `Shooting()`.
     - `initial_key`: the key of C₀ in `args`.
     """
 
@@ -142,12 +142,12 @@ class DockingProblem(eqx.Module):
         self,
         robot: AbstractRobot,
         target,
-        lagrangian=SquaredSpeed(),
+        lagrangian=None,
         *,
         kind: int = 1,
         match=None,
         match_velocity=None,
-        shooting: Shooting = Shooting(),
+        shooting: Shooting | None = None,
         initial_key: str = "C0",
     ):
         name = f"DockingProblem (Problem {kind})"
@@ -183,11 +183,11 @@ class DockingProblem(eqx.Module):
             )
         self.robot = robot
         self.target = as_target(target)
-        self.lagrangian = as_lagrangian(lagrangian)
+        self.lagrangian = as_lagrangian(SquaredSpeed() if lagrangian is None else lagrangian)
         self.kind = kind
         self.match = match
         self.match_velocity = match_velocity
-        self.shooting = shooting
+        self.shooting = Shooting() if shooting is None else shooting
         self.initial_key = initial_key
 
     # ------------------------------------------------------------------ sizes, names
@@ -380,9 +380,7 @@ class DockingProblem(eqx.Module):
         else:
             end = self.flow(qdot0, t_f, args)
             u, v = self._gradients(end, None, None, args)
-        momentum, hamiltonian_term = self.euler_lagrange.endpoint_terms(
-            end.q_f, end.qdot_f, args
-        )
+        momentum, hamiltonian_term = self.euler_lagrange.endpoint_terms(end.q_f, end.qdot_f, args)
         combination = u.T @ d + v.T @ e
         parts = [
             momentum - combination[:n],
@@ -478,9 +476,7 @@ class DockingProblem(eqx.Module):
             )
 
         def lagrangian(z_):
-            return self.flow(z_[:n], z_[n], args).cost - jnp.concatenate([d, e]) @ constraints(
-                z_
-            )
+            return self.flow(z_[:n], z_[n], args).cost - jnp.concatenate([d, e]) @ constraints(z_)
 
         hessian = jax.jacfwd(jax.jacfwd(lagrangian))(z)
         jac = jax.jacfwd(constraints)(z)
@@ -509,7 +505,7 @@ class DockingProblem(eqx.Module):
         `"minimum"`, `"maximum"`, `"saddle"` or `"degenerate"` (a zero eigenvalue and no
         sign change).
         """
-        eig = np.linalg.eigvalsh(np.asarray(self.reduced_hessian(w, args)))
+        eig = np.linalg.eigvalsh(np.asarray(_reduced_hessian(self, jnp.asarray(w), args)))
         if eig.size == 0:
             return "minimum"
         scale = max(np.max(np.abs(eig)), 1e-300)
@@ -521,3 +517,9 @@ class DockingProblem(eqx.Module):
         if negative.all():
             return "maximum"
         return "degenerate"
+
+
+@eqx.filter_jit
+def _reduced_hessian(problem: DockingProblem, w, args):
+    # Compiled once per problem structure, so classifying many roots costs one trace.
+    return problem.reduced_hessian(w, args)

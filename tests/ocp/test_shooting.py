@@ -1,0 +1,93 @@
+"""The Euler–Lagrange equations and the shooting integration."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dockhomotopy._ocp import (
+    EulerLagrange,
+    FunctionLagrangian,
+    Shooting,
+    SquaredSpeed,
+    WeightedSpeed,
+)
+
+jax.config.update("jax_enable_x64", True)
+
+C0 = jnp.array([0.3, -0.2, 0.1, 0.5, -0.4])
+V = jnp.array([0.7, -1.1, 0.4, 0.9, -0.6])
+
+
+@pytest.fixture(scope="module")
+def flow():
+    shooting = Shooting()
+    return jax.jit(
+        lambda lag, c0, v, t_f: shooting.flow(EulerLagrange(lag), c0, v, t_f, None),
+        static_argnums=0,
+    )
+
+
+@pytest.mark.parametrize("t_f", [2.3, 0.4, -1.7])
+def test_straight_line_closed_form(flow, t_f):
+    # φ = q̇ᵀq̇: q(t) = C₀ + v t, q̇ = v, cost |v|² t_f, for any sign of t_f.
+    q_f, qdot_f, cost, ok = flow(SquaredSpeed(), C0, V, t_f)
+    assert bool(ok)
+    np.testing.assert_allclose(q_f, C0 + V * t_f, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(qdot_f, V, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(cost, jnp.dot(V, V) * t_f, rtol=1e-13)
+
+
+def test_straight_line_takes_one_step():
+    shooting = Shooting()
+    sol = shooting._solve(EulerLagrange(SquaredSpeed()), C0, V, 2.0, None, diffrax.SaveAt(t1=True))
+    assert int(sol.stats["num_steps"]) == 1
+
+
+def test_weighted_conserves_phi(flow):
+    # φ = q̇ᵀM(q)q̇ is homogeneous of degree 2 in q̇ with no explicit time: φ is constant
+    # along extremals, so the cost is φ(C₀, v) t_f, while the path is curved.
+    lag = WeightedSpeed()
+    q_f, qdot_f, cost, ok = flow(lag, C0, V, 1.9)
+    assert bool(ok)
+    phi0 = lag(C0, V, None)
+    np.testing.assert_allclose(lag(q_f, qdot_f, None), phi0, rtol=1e-8)
+    np.testing.assert_allclose(cost, phi0 * 1.9, rtol=1e-8)
+    assert np.max(np.abs(q_f - (C0 + V * 1.9))) > 1e-2
+
+
+def test_closed_form_accelerations_match_autodiff():
+    for lag in (SquaredSpeed(), WeightedSpeed()):
+        el = EulerLagrange(lag)
+        general = el.general_acceleration(C0, V, None)
+        np.testing.assert_allclose(el.acceleration(C0, V, None), general, rtol=1e-12, atol=1e-14)
+    # A function Lagrangian has no closed form and takes the autodiff route.
+    fn = FunctionLagrangian(lambda q, qd, args: qd @ qd + jnp.sin(q[2]) * qd[2] ** 2)
+    acc = EulerLagrange(fn).acceleration(C0, V, None)
+    # Hand derivation: (2 + 2 sin θ) θ̈ = −cos θ θ̇² for the third coordinate, 0 elsewhere.
+    expected = -jnp.cos(C0[2]) * V[2] ** 2 / (2 + 2 * jnp.sin(C0[2]))
+    np.testing.assert_allclose(acc[2], expected, rtol=1e-12)
+    np.testing.assert_allclose(acc[jnp.array([0, 1, 3, 4])], 0.0, atol=1e-14)
+
+
+def test_failed_solve_is_nan_not_error():
+    shooting = Shooting(max_steps=2)
+    q_f, qdot_f, cost, ok = shooting.flow(EulerLagrange(WeightedSpeed()), C0, 3 * V, 3.0, None)
+    assert not bool(ok)
+    assert np.all(np.isnan(q_f)) and np.isnan(cost)
+
+
+def test_jacfwd_through_flow():
+    shooting = Shooting()
+    el = EulerLagrange(WeightedSpeed())
+
+    def end(z):
+        q_f, qdot_f, cost, _ = shooting.flow(el, C0, z[:5], z[5], None)
+        return jnp.concatenate([q_f, qdot_f, cost[None]])
+
+    z = jnp.concatenate([V, jnp.array([1.3])])
+    jac = jax.jit(jax.jacfwd(end))(z)
+    eps = 1e-5
+    fd = np.stack([(end(z + eps * e) - end(z - eps * e)) / (2 * eps) for e in np.eye(6)], axis=-1)
+    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-6)
