@@ -3,7 +3,9 @@
 Under `vmap` a `while_loop` runs until its slowest lane ends. So the batch is tracked in a
 pool of `width` slots: each round advances every slot by at most `chunk` steps, then each slot
 whose path has ended takes the next waiting anchor. A few long paths then cost about their own
-length times the pool width, not times the whole batch. All of it is one compiled loop.
+length times the pool width, not times the whole batch. When the queue is empty and only
+stragglers are left, they move to a pool eight times narrower (called from the host; under
+`jit` or `grad` the batch runs in one compiled pool instead).
 
 Over several devices (`jax.devices()`: GPUs, or host devices with
 `XLA_FLAGS=--xla_force_host_platform_device_count=K`) the anchors are split evenly with
@@ -18,6 +20,7 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from ._implicit import stop_gradient_arrays
@@ -42,22 +45,23 @@ def _put(tree, idx, sub):
     return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), tree, sub)
 
 
-def run_pool(
-    solver: NormalFlow,
-    homotopy: AbstractHomotopy,
-    anchors: Array,
-    args: Any,
-    width: int,
-    chunk: int,
-) -> TrackResult:
-    """The pooled loop over an (N, n) batch (traceable; `width` and `chunk` are static)."""
-    num = anchors.shape[0]
-    width = min(width, num)
-    hom = stop_gradient_arrays(homotopy)
-    args_nd = stop_gradient_arrays(args)
-    states = jax.vmap(lambda a: solver.init(hom, a, args_nd))(anchors)
+def start(solver: NormalFlow, homotopy: AbstractHomotopy, anchors: Array, args: Any):
+    """The initial state of every lane."""
+    hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
+    return jax.vmap(lambda a: solver.init(hom, a, args_nd))(anchors)
 
-    def advance(state, a):
+
+def advance(solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below):
+    """Tracks the lanes `queue[:count]` in a pool of `width` slots.
+
+    Lanes outside `queue[:count]` must have ended already (the queue is padded with such
+    lanes). Returns once every queued lane has ended or, when `stop_below > 0`, once the
+    queue is empty and at most `stop_below` lanes are still running: those are left for a
+    narrower pool, so that a few stragglers do not keep `width` slots busy.
+    """
+    hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
+
+    def run_chunk(state, a):
         def cond(carry):
             st, k = carry
             return ~solver.terminate(st) & (k < chunk)
@@ -70,27 +74,82 @@ def run_pool(
 
     def pool_cond(carry):
         states, slots, nxt = carry
-        ended = jax.vmap(solver.terminate)(_take(states, slots))
-        return ~jnp.all(ended) | (nxt < num)
+        running = ~jax.vmap(solver.terminate)(_take(states, queue[slots]))
+        active = jnp.sum(running)
+        drained = (nxt >= count) & (active <= stop_below)
+        return ((active > 0) | (nxt < count)) & ~drained
 
     def pool_body(carry):
         states, slots, nxt = carry
-        sub = jax.vmap(advance)(_take(states, slots), anchors[slots])
-        states = _put(states, slots, sub)
+        lanes = queue[slots]
+        sub = jax.vmap(run_chunk)(_take(states, lanes), anchors[lanes])
+        states = _put(states, lanes, sub)
         ended = jax.vmap(solver.terminate)(sub)
-        queue = nxt + jnp.cumsum(ended) - 1
-        refill = ended & (queue < num)
-        slots = jnp.where(refill, queue, slots)
+        position = nxt + jnp.cumsum(ended) - 1
+        refill = ended & (position < count)
+        slots = jnp.where(refill, position, slots)
         return states, slots, nxt + jnp.sum(refill)
 
     slots = jnp.arange(width)
     carry = (states, slots, jnp.asarray(width, slots.dtype))
     states, _, _ = jax.lax.while_loop(pool_cond, pool_body, carry)
+    return states
+
+
+def finish(solver, homotopy, anchors, args, states) -> TrackResult:
+    """The end game and verified results of every lane, with IFT derivatives."""
+    hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
     results = jax.vmap(lambda a, st: solver.postprocess(hom, a, args_nd, st))(anchors, states)
     return jax.vmap(lambda r, a: with_implicit_derivative(r, homotopy, a, args))(results, anchors)
 
 
+def run_pool(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackResult:
+    """The whole batch in one traceable pool (used under tracing and on each device)."""
+    num = anchors.shape[0]
+    states = start(solver, homotopy, anchors, args)
+    queue = jnp.arange(num)
+    states = advance(solver, homotopy, anchors, args, states, queue, num, min(width, num), chunk, 0)
+    return finish(solver, homotopy, anchors, args, states)
+
+
+_start_jit = eqx.filter_jit(start)
+_advance_jit = eqx.filter_jit(advance)
+_finish_jit = eqx.filter_jit(finish)
 _run_pool_jit = eqx.filter_jit(run_pool)
+_ended_jit = eqx.filter_jit(lambda solver, states: jax.vmap(solver.terminate)(states))
+
+# Each tier of the pool is this many times narrower than the one before.
+_TIER_RATIO = 8
+
+
+def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackResult:
+    """The batch in pools of shrinking width: when only stragglers are left in a pool, they
+    move to one `_TIER_RATIO` times narrower (compiled once per width, when first needed)."""
+    num = anchors.shape[0]
+    states = _start_jit(solver, homotopy, anchors, args)
+    queue, count = np.arange(num), num
+    width = min(width, num)
+    while True:
+        narrower = width // _TIER_RATIO if width >= 2 * _TIER_RATIO else 0
+        states = _advance_jit(
+            solver,
+            homotopy,
+            anchors,
+            args,
+            states,
+            jnp.asarray(queue),
+            jnp.asarray(count, jnp.int32),
+            width,
+            chunk,
+            narrower,
+        )
+        ended = np.asarray(_ended_jit(solver, states))
+        running = np.flatnonzero(~ended)
+        if running.size == 0:
+            break
+        queue = np.concatenate([running, np.flatnonzero(ended)])
+        count, width = int(running.size), max(narrower, 1)
+    return _finish_jit(solver, homotopy, anchors, args, states)
 
 
 @eqx.filter_jit
@@ -164,5 +223,11 @@ def track_batch(
     check_map(hom, anchors[0], args)
     devices = tuple(jax.devices() if devices is None else devices)
     if len(devices) <= 1:
-        return _run_pool_jit(solver, hom, anchors, args, width, chunk)
+        traced = any(
+            isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
+        )
+        # Under jit or grad the host cannot look at the lanes between pools: one pool.
+        if traced:
+            return _run_pool_jit(solver, hom, anchors, args, width, chunk)
+        return run_tiers(solver, hom, anchors, args, width, chunk)
     return _sharded(solver, hom, anchors, args, width, chunk, devices)

@@ -125,7 +125,8 @@ class DockingProblem(eqx.Module):
     - `kind`: 1 or 2.
     - `match`: indices of the pose components that must agree.
     - `match_velocity`: indices of the velocity components that must agree (Problem 2).
-    - `shooting`: the integration options; default (`None`) `Shooting()`.
+    - `shooting`: the integration options; default (`None`) `Shooting.straight_lines()`
+        for φ = q̇ᵀq̇ and the adaptive `Shooting()` otherwise.
     - `initial_key`: the key of C₀ in `args`.
     """
 
@@ -187,7 +188,11 @@ class DockingProblem(eqx.Module):
         self.kind = kind
         self.match = match
         self.match_velocity = match_velocity
-        self.shooting = Shooting() if shooting is None else shooting
+        if shooting is None:
+            # Straight-line extremals need no error control: one exact Euler step.
+            exact = isinstance(self.lagrangian, SquaredSpeed)
+            shooting = Shooting.straight_lines() if exact else Shooting()
+        self.shooting = shooting
         self.initial_key = initial_key
 
     # ------------------------------------------------------------------ sizes, names

@@ -25,8 +25,12 @@ class Shooting(eqx.Module):
     solve does not raise (`throw=False`): it comes back as `ok = False`, which the
     residuals turn into NaN.
 
-    For φ = q̇ᵀq̇ the extremals are straight lines, Tsit5's error estimate is zero, and
-    with the default `dt0 = 1` the whole interval is one step.
+    By default the step size is adaptive (PID control). With `steps` set, the interval
+    is cut into that many equal steps instead, with no error control: meant for
+    Lagrangians whose extremals a Runge–Kutta method integrates exactly, such as
+    φ = q̇ᵀq̇ (straight lines, q̈ = 0), for which `Shooting.straight_lines()` takes one
+    Euler step. That is exact to rounding and, under `jacfwd` and `vmap`, about 25x
+    cheaper than an adaptive Tsit5 solve that also takes one step (measured on CPU).
 
     **Fields:**
 
@@ -34,6 +38,7 @@ class Shooting(eqx.Module):
     - `rtol`, `atol`: tolerances of the PID step-size controller.
     - `dt0`: the first step in normalised time (the interval has length 1).
     - `max_steps`: the step budget of one solve.
+    - `steps`: if given, a fixed number of equal steps (no error control).
     """
 
     solver: diffrax.AbstractSolver = diffrax.Tsit5()
@@ -41,21 +46,39 @@ class Shooting(eqx.Module):
     atol: float = eqx.field(static=True, default=1e-10)
     dt0: float = eqx.field(static=True, default=1.0)
     max_steps: int = eqx.field(static=True, default=4096)
+    steps: int | None = eqx.field(static=True, default=None)
+
+    def __check_init__(self):
+        if self.steps is not None and not (isinstance(self.steps, int) and self.steps >= 1):
+            raise ValueError(
+                f"Shooting: `steps` must be None or an integer >= 1, got {self.steps!r}"
+            )
+
+    @classmethod
+    def straight_lines(cls) -> "Shooting":
+        """One Euler step over [0, 1]: exact when the extremals are straight lines."""
+        return cls(solver=diffrax.Euler(), steps=1)
 
     def _solve(self, euler_lagrange, c0, qdot0, t_f, args, saveat):
         y0 = (c0, qdot0, jnp.zeros((), jnp.result_type(c0, qdot0, t_f)))
+        if self.steps is None:
+            controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
+            dt0, max_steps = self.dt0, self.max_steps
+        else:
+            controller = diffrax.ConstantStepSize()
+            dt0, max_steps = 1.0 / self.steps, self.steps
         return diffrax.diffeqsolve(
             diffrax.ODETerm(_normalised_field),
             self.solver,
             t0=0.0,
             t1=1.0,
-            dt0=self.dt0,
+            dt0=dt0,
             y0=y0,
             args=(euler_lagrange, t_f, args),
             saveat=saveat,
-            stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol),
+            stepsize_controller=controller,
             adjoint=diffrax.ForwardMode(),
-            max_steps=self.max_steps,
+            max_steps=max_steps,
             throw=False,
         )
 

@@ -218,3 +218,25 @@ class TestValidation:
             dh.track(brown, jnp.zeros(5), options=3)
         r = dh.track(brown, jnp.zeros(5), options=dict(rtol=5e-5, atol=5e-5))
         assert bool(r.success)
+
+
+def test_stragglers_move_to_narrower_pools():
+    # 40 anchors in pools of 16, then 2: lanes whose curves diverge (w1 > 10) take longer
+    # than the rest; every lane must still match its single-anchor run.
+    def mixed(w, args):
+        return jnp.where(w[1] > 10.0, 1.0 - w, brown(w, None)[:2])
+
+    key = jax.random.PRNGKey(2)
+    anchors = jax.random.uniform(key, (40, 2), minval=-1, maxval=1)
+    anchors = anchors.at[::7, 1].set(20.0)
+    batch = dh.track_batch(mixed, anchors, width=16, chunk=2)
+    traced = jax.jit(lambda a: dh.track_batch(mixed, a, width=16, chunk=2))(anchors)
+    np.testing.assert_array_equal(np.asarray(batch.num_jac), np.asarray(traced.num_jac))
+    assert list(batch.result_names()[::7]) == ["diverged"] * 6
+    # Diverged lanes end far out (||w|| ~ 1e4), where rounding differs between vmapped and
+    # single runs; compare the finished paths exactly.
+    for i in (1, 13, 39):
+        single = dh.track(mixed, anchors[i])
+        assert bool(single.success) == bool(batch.success[i])
+        np.testing.assert_allclose(np.asarray(single.w), np.asarray(batch.w[i]), atol=1e-12)
+        assert int(single.num_jac) == int(batch.num_jac[i])
