@@ -1,0 +1,249 @@
+"""dockhomotopy side by side with what a user would pick instead, from the same starts.
+
+    python benchmarks/bench_compare.py [--anchors 1024] [--quick] [--only NAME[,NAME]]
+
+Three problems, each from anchors drawn uniformly in the problem's default box (q̇(0) and
+multipliers in [-1, 1], t_f in [0.5, 3]); every anchor is also the initial guess of the
+alternatives:
+
+- `example1`: Example 1, β = 45° (Problem 1, φ = q̇ᵀq̇, 9 unknowns): dockhomotopy
+  `track_batch`; `scipy.optimize.root` hybr and lm on the NumPy residual (finite-difference
+  Jacobians); optimistix Newton and Levenberg–Marquardt under `jax.vmap`; CasADi + IPOPT on
+  the same necessary conditions when `casadi` is installed.
+- `weighted`: Problem 1 with φ = q̇ᵀM(q)q̇ (curved extremals, 8 unknowns): dockhomotopy
+  against scipy shooting (`solve_ivp` inside `root`, hybr). scipy gets fewer starts
+  (`--weighted-scipy-anchors`); rates are per second, so they compare.
+- `example3`: Example 3 (Problem 2, soft docking, 10 unknowns): dockhomotopy, scipy hybr,
+  optimistix Newton.
+
+Every end point is verified by a fresh evaluation of the JAX residual (‖F‖ ≤ 1e-10, t_f > 0).
+`--only` takes problem names and/or method names (dockhomotopy, scipy-hybr, scipy-lm,
+optimistix-newton, optimistix-lm, casadi-ipopt). Writes results/compare.json
+(results/compare_quick.json with --quick) and prints Markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import dockhomotopy as dh
+
+try:
+    from . import _common
+    from ._common import table, write_json
+    from ._measure import COLUMNS, ratio, summarise
+    from ._methods import (
+        casadi_available,
+        casadi_ipopt,
+        dockhomotopy_track,
+        optimistix_solve,
+        scipy_root,
+    )
+    from ._numpy_residual import (
+        numpy_args,
+        problem1_residual,
+        problem2_residual,
+        weighted_problem1_residual,
+    )
+except ImportError:  # run as a script
+    import _common
+    from _common import table, write_json
+    from _measure import COLUMNS, ratio, summarise
+    from _methods import (
+        casadi_available,
+        casadi_ipopt,
+        dockhomotopy_track,
+        optimistix_solve,
+        scipy_root,
+    )
+    from _numpy_residual import (
+        numpy_args,
+        problem1_residual,
+        problem2_residual,
+        weighted_problem1_residual,
+    )
+
+PROBLEMS = ("example1", "weighted", "example3")
+METHODS = (
+    "dockhomotopy",
+    "scipy-hybr",
+    "scipy-lm",
+    "optimistix-newton",
+    "optimistix-lm",
+    "casadi-ipopt",
+)
+# The issue's floors: dockhomotopy's verified solutions per second over scipy hybr's.
+TARGETS = {"example1": 15.0, "weighted": 20.0}
+
+
+def anchors_for(problem, num: int, seed: int = 0) -> np.ndarray:
+    lo, hi = problem.default_anchor_box()
+    key = jax.random.PRNGKey(seed)
+    return np.asarray(jax.random.uniform(key, (num, problem.num_unknowns), minval=lo, maxval=hi))
+
+
+def _selected(only: set[str] | None, problem: str, method: str) -> bool:
+    del problem  # problems are chosen in main
+    if not only:
+        return True
+    wanted_methods = only & set(METHODS)
+    return not wanted_methods or method in wanted_methods
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
+    problem, args = dh.example1(beta_deg=45.0)
+    a = numpy_args(args)
+    anchors = anchors_for(problem, num)
+    plan = [
+        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=repeats)),
+        ("scipy-hybr", lambda: scipy_root(problem1_residual, a, anchors, "hybr")),
+        ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm")),
+        (
+            "optimistix-newton",
+            lambda: optimistix_solve(problem, args, anchors, "newton", repeats=repeats),
+        ),
+        ("optimistix-lm", lambda: optimistix_solve(problem, args, anchors, "lm", repeats=repeats)),
+        ("casadi-ipopt", lambda: casadi_ipopt(a, anchors)),
+    ]
+    outcomes = []
+    for name, go in plan:
+        if not _selected(only, "example1", name):
+            continue
+        if name == "casadi-ipopt" and not casadi_available():
+            notes.append(
+                "example1: casadi-ipopt skipped (casadi not installed: pip install casadi)"
+            )
+            _log(notes[-1])
+            continue
+        _log(f"example1: {name} from {num} starts ...")
+        outcomes.append(go())
+    return summarise(problem, args, outcomes)
+
+
+def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str]) -> list[dict]:
+    problem, args = dh.weighted_example(kind=1)
+    a = numpy_args(args)
+    anchors = anchors_for(problem, num)
+    outcomes = []
+    if _selected(only, "weighted", "dockhomotopy"):
+        _log(f"weighted: dockhomotopy from {num} starts ...")
+        outcomes.append(dockhomotopy_track(problem, args, anchors, repeats=repeats))
+    if _selected(only, "weighted", "scipy-hybr"):
+        fewer = anchors[:num_scipy]
+        _log(f"weighted: scipy-hybr (solve_ivp shooting) from {fewer.shape[0]} starts ...")
+        out = scipy_root(weighted_problem1_residual, a, fewer, "hybr")
+        out.note = (out.note + "; " if out.note else "") + "solve_ivp DOP853 rtol=atol=1e-12"
+        if fewer.shape[0] < num:
+            notes.append(
+                f"weighted: scipy-hybr ran the first {fewer.shape[0]} of the {num} anchors "
+                "(it is slow); rates are per second, so they compare"
+            )
+        outcomes.append(out)
+    return summarise(problem, args, outcomes)
+
+
+def run_example3(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
+    problem, args = dh.example3()
+    a = numpy_args(args)
+    anchors = anchors_for(problem, num)
+    plan = [
+        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=repeats)),
+        ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr")),
+        (
+            "optimistix-newton",
+            lambda: optimistix_solve(problem, args, anchors, "newton", repeats=repeats),
+        ),
+    ]
+    outcomes = []
+    for name, go in plan:
+        if _selected(only, "example3", name):
+            _log(f"example3: {name} from {num} starts ...")
+            outcomes.append(go())
+    return summarise(problem, args, outcomes)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--anchors", type=int, default=1024, help="starts per problem")
+    parser.add_argument(
+        "--weighted-scipy-anchors", type=int, default=128, help="starts for scipy on `weighted`"
+    )
+    parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test")
+    parser.add_argument("--only", default="", help="comma-separated problem/method names")
+    parser.add_argument(
+        "--repeats", type=int, default=1, help="warm calls of each JAX method (best is kept)"
+    )
+    parser.add_argument("--results-dir", default=None, help="where to write the JSON")
+    opts = parser.parse_args(argv)
+    only = {s.strip() for s in opts.only.split(",") if s.strip()}
+    unknown = only - set(PROBLEMS) - set(METHODS)
+    if unknown:
+        parser.error(f"--only: unknown names {sorted(unknown)}; choose from {PROBLEMS + METHODS}")
+    if opts.results_dir:
+        _common.RESULTS_DIR = Path(opts.results_dir)
+    num = 8 if opts.quick else opts.anchors
+    num_scipy = min(2 if opts.quick else opts.weighted_scipy_anchors, num)
+    repeats = max(1, opts.repeats)
+
+    notes: list[str] = []
+    sections = {}
+    t0 = time.perf_counter()
+    problems = only & set(PROBLEMS) or set(PROBLEMS)
+    if "example1" in problems:
+        sections["example1"] = run_example1(num, only, repeats, notes)
+    if "weighted" in problems:
+        sections["weighted"] = run_weighted(num, num_scipy, only, repeats, notes)
+    if "example3" in problems:
+        sections["example3"] = run_example3(num, only, repeats, notes)
+    sections = {k: v for k, v in sections.items() if v}
+
+    ratios = {}
+    for name, rows in sections.items():
+        r = ratio(rows, "dockhomotopy", "scipy-hybr")
+        ratios[name] = {"dockhomotopy_over_scipy_hybr": r, "target": TARGETS.get(name)}
+
+    payload = {
+        "benchmark": "compare",
+        "quick": opts.quick,
+        "anchors": num,
+        "weighted_scipy_anchors": num_scipy,
+        "verification": "||F(w)|| <= 1e-10 by a fresh JAX residual evaluation, t_f > 0",
+        "problems": {
+            "example1": "Example 1, beta = 45 deg, Problem 1, phi = qdot^T qdot, 9 unknowns",
+            "weighted": "Problem 1, phi = qdot^T M(q) qdot, position match (m = 2), 8 unknowns",
+            "example3": "Example 3, Problem 2 (soft docking), 10 unknowns",
+        },
+        "sections": sections,
+        "ratios": ratios,
+        "notes": notes,
+        "wall_s": time.perf_counter() - t0,
+    }
+    path = write_json("compare_quick" if opts.quick else "compare", payload)
+    for name, rows in sections.items():
+        print(f"\n### {name}: {payload['problems'][name]}\n")
+        print(table(rows, COLUMNS))
+        r = ratios[name]["dockhomotopy_over_scipy_hybr"]
+        if r is not None:
+            target = TARGETS.get(name)
+            goal = f" (target >= {target:g}x)" if target else ""
+            print(f"\ndockhomotopy / scipy-hybr verified solutions per second: {r:.3g}x{goal}")
+    for note in notes:
+        print(f"\nnote: {note}")
+    print(f"\nwrote {path}")
+    return payload
+
+
+if __name__ == "__main__":
+    main()

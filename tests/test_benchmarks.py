@@ -1,0 +1,151 @@
+"""The benchmarks' NumPy residuals agree with the package's JAX residuals, and every benchmark
+script runs end to end in --quick mode and writes its JSON."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dockhomotopy as dh
+
+pytest.importorskip("scipy")
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+sys.path.insert(0, str(BENCH))
+
+import _numpy_residual as nr  # noqa: E402
+import bench_scaling  # noqa: E402
+
+
+def _random_points(problem, num, seed):
+    lo, hi = problem.default_anchor_box()
+    # Wider than the anchor box, t_f of both signs away from 0: the residuals must agree
+    # wherever a solver may wander, not only at the anchors.
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(3 * lo - 1, 3 * hi + 1, size=(num, problem.num_unknowns))
+    w[:, -1] = rng.choice([-1.0, 1.0], num) * rng.uniform(0.2, 4.0, num)
+    return w
+
+
+CLOSED_FORM = {
+    "example1": (lambda: dh.example1(beta_deg=45.0), nr.problem1_residual, {}),
+    "example1_beta_-135": (lambda: dh.example1(beta_deg=-135.0), nr.problem1_residual, {}),
+    "example3": (dh.example3, nr.problem2_residual, {}),
+    "example2": (
+        dh.example2,
+        nr.problem2_residual,
+        {"match": (0, 1, 2), "match_velocity": (0, 1)},
+    ),
+    "six_links": (lambda: bench_scaling.link_problem(6), nr.problem1_residual, {}),
+}
+
+
+@eqx.filter_jit
+def _jax_residuals(problem, ws, args):
+    return jax.vmap(problem.residual, in_axes=(0, None))(ws, args)
+
+
+@pytest.mark.parametrize("name", sorted(CLOSED_FORM))
+def test_numpy_residual_matches_jax(name):
+    make, residual, kwargs = CLOSED_FORM[name]
+    problem, args = make()
+    a = nr.numpy_args(args)
+    ws = _random_points(problem, 20, seed=len(name))
+    expected_all = np.asarray(_jax_residuals(problem, jnp.asarray(ws), args))
+    for w, expected in zip(ws, expected_all):
+        got = residual(w, a, **kwargs)
+        assert got.shape == expected.shape
+        np.testing.assert_allclose(
+            got, expected, rtol=1e-12, atol=1e-12 * (1 + np.abs(expected).max())
+        )
+
+
+def test_weighted_numpy_residual_matches_jax():
+    # Two different integrators (diffrax Tsit5 at rtol 1e-10, scipy DOP853 at 1e-12): they
+    # agree to the integration error, not to rounding.
+    problem, args = dh.weighted_example(kind=1)
+    a = nr.numpy_args(args)
+    lo, hi = problem.default_anchor_box()
+    ws = np.random.default_rng(3).uniform(lo, hi, size=(5, problem.num_unknowns))
+    expected_all = np.asarray(_jax_residuals(problem, jnp.asarray(ws), args))
+    for w, expected in zip(ws, expected_all):
+        got = nr.weighted_problem1_residual(w, a)
+        np.testing.assert_allclose(got, expected, rtol=1e-8, atol=1e-8)
+        assert np.max(np.abs(got - expected)) > 0.0  # the integration is not a closed form
+
+
+def test_weighted_extremal_is_curved_and_conserves_energy():
+    # Along an extremal of φ = q̇ᵀM(q)q̇ the "energy" q̇ᵀMq̇ is constant (φ has no explicit t),
+    # and the angles do not move at constant speed.
+    a = nr.numpy_args(dh.weighted_example(kind=1)[1])
+    qdot0 = np.array([0.3, -0.2, 0.9, -0.7, 0.5])
+    q_f, qdot_f, cost = nr.weighted_flow(qdot0, 2.0, a["C0"])
+    e0 = qdot0 @ (nr.weighted_mass(a["C0"]) * qdot0)
+    e1 = qdot_f @ (nr.weighted_mass(q_f) * qdot_f)
+    np.testing.assert_allclose(e1, e0, rtol=1e-10)
+    np.testing.assert_allclose(cost, 2.0 * e0, rtol=1e-10)
+    assert np.max(np.abs(qdot_f[2:] - qdot0[2:])) > 1e-2
+
+
+def _run(script, tmp_path, *extra):
+    done = subprocess.run(
+        [sys.executable, str(BENCH / script), "--quick", "--results-dir", str(tmp_path), *extra],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        cwd=ROOT,
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done.stdout
+
+
+def test_bench_compare_quick(tmp_path):
+    out = _run("bench_compare.py", tmp_path)
+    payload = json.loads((tmp_path / "compare_quick.json").read_text())
+    assert set(payload["sections"]) == {"example1", "weighted", "example3"}
+    methods = {r["method"] for r in payload["sections"]["example1"]}
+    assert {
+        "dockhomotopy",
+        "scipy-hybr",
+        "scipy-lm",
+        "optimistix-newton",
+        "optimistix-lm",
+    } <= methods
+    try:
+        import casadi  # noqa: F401
+
+        assert "casadi-ipopt" in methods
+    except ImportError:
+        assert any("casadi" in n for n in payload["notes"])
+    for rows in payload["sections"].values():
+        for row in rows:
+            assert 0.0 <= row["verified"] <= 1.0 and 0.0 <= row["at_best"] <= row["verified"]
+            assert row["run_s"] > 0 and row["compile_s"] >= 0
+    dock = {r["method"]: r for r in payload["sections"]["example1"]}["dockhomotopy"]
+    assert dock["verified"] > 0.5
+    assert "| method |" in out
+    assert payload["ratios"]["example1"]["dockhomotopy_over_scipy_hybr"] is not None
+
+
+def test_bench_scaling_quick(tmp_path):
+    _run("bench_scaling.py", tmp_path)
+    payload = json.loads((tmp_path / "scaling_quick.json").read_text())
+    assert [r["anchors"] for r in payload["batch"]["rows"]] == [1, 8]
+    assert [r["links"] for r in payload["links"]["rows"]] == [3, 4]
+    assert payload["links"]["growth_exponents"]["per_path_vs_unknowns"] is not None
+
+
+def test_bench_compile_quick(tmp_path):
+    _run("bench_compile.py", tmp_path)
+    payload = json.loads((tmp_path / "compile_quick.json").read_text())
+    first, second = payload["rows"]
+    assert first["cache_files"] > 0
+    # The second process reads the cache instead of compiling: its first call is cheaper.
+    assert second["first_call_s"] < first["first_call_s"]
