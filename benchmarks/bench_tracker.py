@@ -39,9 +39,7 @@ def run(sizes=(5, 50), batches=(1, 64, 1024, 8192)) -> list[dict]:
             box = BOX.get(n, 1.0)
             key = jax.random.PRNGKey(num)
             anchors = jax.random.uniform(key, (num, n), minval=-box, maxval=box)
-            result, first, warm = timed(
-                lambda a=anchors: dh.track_batch(brown, a, options=options)
-            )
+            result, first, warm = timed(lambda a=anchors: dh.track_batch(brown, a, options=options))
             ok = np.asarray(result.success)
             rows.append(
                 {
@@ -54,7 +52,9 @@ def run(sizes=(5, 50), batches=(1, 64, 1024, 8192)) -> list[dict]:
                     "paths_per_s": num / warm,
                     "success": float(ok.mean()),
                     "mean_jac": float(np.mean(np.asarray(result.num_jac))),
-                    "max_residual": float(np.max(np.asarray(result.residual)[ok])) if ok.any() else None,
+                    "max_residual": float(np.max(np.asarray(result.residual)[ok]))
+                    if ok.any()
+                    else None,
                 }
             )
             print(rows[-1], flush=True)
@@ -67,7 +67,9 @@ def main():
     opts = parser.parse_args()
     batches = (1, 64) if opts.quick else (1, 64, 1024, 8192)
     rows = run(batches=batches)
-    path = write_json("tracker", {"problem": "Brown almost-linear, anchors U[-box,box]^n", "rows": rows})
+    path = write_json(
+        "tracker", {"problem": "Brown almost-linear, anchors U[-box,box]^n", "rows": rows}
+    )
     cols = ["n", "box", "anchors", "compile_s", "run_s", "us_per_path", "success", "mean_jac"]
     print(table(rows, cols))
     print(f"wrote {path}")
