@@ -143,7 +143,7 @@ def solve(
     options: NormalFlow | dict | None = None,
     residual_tol: float = RESIDUAL_TOL,
     classify: bool = True,
-    width: int = 256,
+    width: int = 64,
     devices=None,
 ) -> SolveReport:
     """Tracks the homotopy from many random anchors and reports the solutions reached.

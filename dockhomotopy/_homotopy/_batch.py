@@ -190,7 +190,7 @@ def track_batch(
     *,
     options: NormalFlow | dict | None = None,
     homotopy: AbstractHomotopy | None = None,
-    width: int = 256,
+    width: int = 64,
     chunk: int = 8,
     devices=None,
 ) -> TrackResult:
