@@ -19,6 +19,7 @@ from ._analysis import Solution, angular_mask, distinct_roots, relate, to_json
 from ._homotopy._batch import track_batch
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._results import TrackResult
+from ._ocp._problem import second_order_kind
 
 RESIDUAL_TOL = 1e-10
 
@@ -114,22 +115,6 @@ def _verify(problem, ws, args):
 @eqx.filter_jit
 def _reduced_hessians(problem, ws, args):
     return jax.vmap(problem.reduced_hessian, in_axes=(0, None))(ws, args)
-
-
-def second_order_kind(hessian: np.ndarray, rtol: float = 1e-7) -> str:
-    """ "minimum", "maximum", "saddle" or "degenerate" from a reduced Hessian's eigenvalues."""
-    eig = np.linalg.eigvalsh(0.5 * (hessian + hessian.T))
-    if eig.size == 0:
-        return "minimum"
-    scale = max(float(np.max(np.abs(eig))), 1e-300)
-    positive, negative = eig > rtol * scale, eig < -rtol * scale
-    if positive.any() and negative.any():
-        return "saddle"
-    if positive.all():
-        return "minimum"
-    if negative.all():
-        return "maximum"
-    return "degenerate"
 
 
 def solve(

@@ -510,18 +510,24 @@ class DockingProblem(eqx.Module):
         `"minimum"`, `"maximum"`, `"saddle"` or `"degenerate"` (a zero eigenvalue and no
         sign change).
         """
-        eig = np.linalg.eigvalsh(np.asarray(_reduced_hessian(self, jnp.asarray(w), args)))
-        if eig.size == 0:
-            return "minimum"
-        scale = max(np.max(np.abs(eig)), 1e-300)
-        positive, negative = eig > rtol * scale, eig < -rtol * scale
-        if positive.any() and negative.any():
-            return "saddle"
-        if positive.all():
-            return "minimum"
-        if negative.all():
-            return "maximum"
-        return "degenerate"
+        return second_order_kind(np.asarray(_reduced_hessian(self, jnp.asarray(w), args)), rtol)
+
+
+def second_order_kind(hessian: Float[np.ndarray, "k k"], rtol: float = 1e-7) -> str:
+    """ "minimum", "maximum", "saddle" or "degenerate" from a reduced Hessian's eigenvalues
+    (those below `rtol` times the largest in magnitude count as zero)."""
+    eig = np.linalg.eigvalsh(0.5 * (hessian + hessian.T))
+    if eig.size == 0:
+        return "minimum"
+    scale = max(float(np.max(np.abs(eig))), 1e-300)
+    positive, negative = eig > rtol * scale, eig < -rtol * scale
+    if positive.any() and negative.any():
+        return "saddle"
+    if positive.all():
+        return "minimum"
+    if negative.all():
+        return "maximum"
+    return "degenerate"
 
 
 @eqx.filter_jit
