@@ -27,14 +27,7 @@ from ._implicit import stop_gradient_arrays
 from ._maps import AbstractHomotopy
 from ._normal_flow import NormalFlow
 from ._results import TrackResult
-from ._track import (
-    as_anchors,
-    as_homotopy,
-    as_solver,
-    check_map,
-    check_options,
-    with_implicit_derivative,
-)
+from ._track import prepare, with_implicit_derivative
 
 
 def _take(tree, idx):
@@ -213,14 +206,10 @@ def track_batch(
 
     A `TrackResult` whose fields have a leading axis N, in the order of `anchors`.
     """
-    solver = as_solver(options)
-    check_options(solver)
-    hom = as_homotopy(fn, homotopy)
-    anchors = as_anchors(anchors, 2, "anchors")
     for name, value in (("width", width), ("chunk", chunk)):
         if not (isinstance(value, int) and value >= 1):
             raise ValueError(f"`{name}` must be an integer >= 1, got {value!r}")
-    check_map(hom, anchors[0], args)
+    solver, hom, anchors = prepare(fn, anchors, args, options, homotopy, 2, "anchors")
     devices = tuple(jax.devices() if devices is None else devices)
     if len(devices) <= 1:
         traced = any(

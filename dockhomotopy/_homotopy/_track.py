@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -96,9 +95,16 @@ def check_map(homotopy: AbstractHomotopy, a: Array, args: Any):
             )
 
 
-def check_options(solver: NormalFlow):
-    if not math.isfinite(solver.max_norm):
-        raise ValueError("NormalFlow: `max_norm` must be finite")
+def prepare(fn, anchors, args, options, homotopy, ndim: int, name: str):
+    """The checks `track` and `track_batch` share, made outside jit.
+
+    **Returns:** `(solver, homotopy, anchors)`, the anchors as float64 of rank `ndim`.
+    """
+    solver = as_solver(options)
+    hom = as_homotopy(fn, homotopy)
+    anchors = as_anchors(anchors, ndim, name)
+    check_map(hom, anchors if ndim == 1 else anchors[0], args)
+    return solver, hom, anchors
 
 
 def run_one(solver: NormalFlow, homotopy: AbstractHomotopy, a: Array, args: Any) -> TrackResult:
@@ -157,9 +163,5 @@ def track(
     not finite, a map whose output has the wrong shape or dtype, or nonsensical options.
     Failures along the curve never raise: they come back as `result` codes.
     """
-    solver = as_solver(options)
-    check_options(solver)
-    hom = as_homotopy(fn, homotopy)
-    a = as_anchors(a, 1, "a")
-    check_map(hom, a, args)
+    solver, hom, a = prepare(fn, a, args, options, homotopy, 1, "a")
     return _run_one_jit(solver, hom, a, args)
