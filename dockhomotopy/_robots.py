@@ -118,6 +118,24 @@ class PlanarManipulator(AbstractRobot):
         y = q[1] + jnp.sum(lengths * jnp.sin(angles))
         return jnp.stack([x, y, angles[-1]])
 
+    def jacobian(self, q: Float[Array, " n"], args: PyTree) -> Float[Array, "3 n"]:
+        """J(q) = ∂f/∂q in closed form (the same as autodiff's, and cheaper to differentiate
+        again): ∂x/∂θᵢ = −Lᵢ sin θᵢ, ∂y/∂θᵢ = Lᵢ cos θᵢ, ∂ψ/∂θ_k = 1.
+        """
+        lengths = self.link_lengths(args)
+        angles = q[2:]
+        k = self.num_links
+        dtype = jnp.result_type(q, lengths)
+        base = jnp.eye(3, 2, dtype=dtype)
+        links = jnp.stack(
+            [
+                -lengths * jnp.sin(angles),
+                lengths * jnp.cos(angles),
+                jnp.zeros((k,), dtype).at[-1].set(1.0),
+            ]
+        )
+        return jnp.concatenate([base, links], axis=1)
+
     def joint_positions(
         self, q: Float[Array, "*batch n"], args: PyTree
     ) -> Float[Array, "*batch k+1 2"]:

@@ -27,6 +27,43 @@ from ._maps import AbstractHomotopy
 from ._results import RESULTS, Curve, TrackResult
 
 
+class _Corrector(eqx.Module):
+    """The corrector of the step attempt in progress (k = 0: none in progress)."""
+
+    z0: Float[Array, " n1"]
+    z: Float[Array, " n1"]
+    t: Float[Array, " n1"]
+    z1: Float[Array, " n1"]
+    k: Int[Array, ""]
+    converged: Bool[Array, ""]
+    failed: Bool[Array, ""]
+    failure: RESULTS
+    dz_prev: Float[Array, ""]
+    dz0: Float[Array, ""]
+    dz1: Float[Array, ""]
+    r0: Float[Array, ""]
+    r1: Float[Array, ""]
+
+
+def _idle_corrector(y: Float[Array, " n1"], yp: Float[Array, " n1"]) -> _Corrector:
+    zero = jnp.zeros((), y.dtype)
+    return _Corrector(
+        z0=y,
+        z=y,
+        t=yp,
+        z1=y,
+        k=jnp.zeros((), jnp.int32),
+        converged=jnp.array(False),
+        failed=jnp.array(False),
+        failure=RESULTS.corrector_failed,
+        dz_prev=jnp.asarray(jnp.inf, y.dtype),
+        dz0=zero,
+        dz1=zero,
+        r0=zero,
+        r1=zero,
+    )
+
+
 class NormalFlowState(eqx.Module):
     """The tracker's state: arrays only, so it rides through `lax.while_loop` as it is."""
 
@@ -53,21 +90,7 @@ class NormalFlowState(eqx.Module):
     rec_s: Float[Array, " R"]
     rec_y: Float[Array, "R n1"]
     rec_count: Int[Array, ""]
-
-
-class _Corrector(eqx.Module):
-    z: Float[Array, " n1"]
-    t: Float[Array, " n1"]
-    z1: Float[Array, " n1"]
-    k: Int[Array, ""]
-    converged: Bool[Array, ""]
-    failed: Bool[Array, ""]
-    failure: RESULTS
-    dz_prev: Float[Array, ""]
-    dz0: Float[Array, ""]
-    dz1: Float[Array, ""]
-    r0: Float[Array, ""]
-    r1: Float[Array, ""]
+    corrector: _Corrector
 
 
 def _ratio(num, den):
@@ -227,70 +250,50 @@ class NormalFlow(eqx.Module):
             rec_s=rec_s,
             rec_y=rec_y,
             rec_count=jnp.asarray(min(self.record, 1), jnp.int32),
+            corrector=_idle_corrector(y, yp),
         )
 
     def terminate(self, state: NormalFlowState) -> Bool[Array, ""]:
         """True once the path has ended or spent its step budget."""
         return state.done | (state.num_iter >= self.max_steps)
 
-    def _correct(self, homotopy, a, args, state, z0):
-        dtype = z0.dtype
+    def _iterate(self, homotopy, a, args, state, c: _Corrector) -> _Corrector:
+        # One minimum-norm Newton iteration of the corrector, from c.z.
+        dtype = c.z.dtype
         rtol = state.tol_scale * self.rtol * 10.0 ** (-state.restarts.astype(dtype))
         atol = state.tol_scale * self.atol * 10.0 ** (-state.restarts.astype(dtype))
-        inf = jnp.asarray(jnp.inf, dtype)
-        zero = jnp.zeros((), dtype)
-
-        def cond(c):
-            return (c.k < self.max_corrector_iters) & ~c.converged & ~c.failed
-
-        def body(c):
-            r, jac = homotopy.value_and_jacobian(c.z, a, args)
-            nt = newton_and_tangent(jac, r, state.yp, self.linear_solver)
-            z_new = c.z - nt.step
-            dz = jnp.linalg.norm(nt.step)
-            rn = jnp.linalg.norm(r)
-            finite = jnp.all(jnp.isfinite(jac)) & jnp.all(jnp.isfinite(r))
-            finite = finite & jnp.all(jnp.isfinite(z_new))
-            singular = ~(nt.rcond >= self.rank_tol)
-            growing = (c.k >= 1) & (dz > c.dz_prev)
-            failed = ~finite | singular | growing
-            failure = RESULTS.where(
-                ~finite,
-                RESULTS.nonfinite,
-                RESULTS.where(singular, RESULTS.singular_jacobian, RESULTS.corrector_failed),
-            )
-            converged = ~failed & (dz <= rtol * jnp.linalg.norm(z_new) + atol)
-            first, second = c.k == 0, c.k == 1
-            return _Corrector(
-                z=jnp.where(failed, c.z, z_new),
-                t=jnp.where(failed, c.t, nt.tangent),
-                z1=jnp.where(first, z_new, c.z1),
-                k=c.k + 1,
-                converged=converged,
-                failed=failed,
-                failure=failure,
-                dz_prev=dz,
-                dz0=jnp.where(first, dz, c.dz0),
-                dz1=jnp.where(second, dz, c.dz1),
-                r0=jnp.where(first, rn, c.r0),
-                r1=jnp.where(second, rn, c.r1),
-            )
-
-        c0 = _Corrector(
-            z=z0,
-            t=state.yp,
-            z1=z0,
-            k=jnp.zeros((), jnp.int32),
-            converged=jnp.array(False),
-            failed=jnp.array(False),
-            failure=RESULTS.corrector_failed,
-            dz_prev=inf,
-            dz0=zero,
-            dz1=zero,
-            r0=zero,
-            r1=zero,
+        r, jac = homotopy.value_and_jacobian(c.z, a, args)
+        nt = newton_and_tangent(jac, r, state.yp, self.linear_solver)
+        z_new = c.z - nt.step
+        dz = jnp.linalg.norm(nt.step)
+        rn = jnp.linalg.norm(r)
+        finite = jnp.all(jnp.isfinite(jac)) & jnp.all(jnp.isfinite(r))
+        finite = finite & jnp.all(jnp.isfinite(z_new))
+        singular = ~(nt.rcond >= self.rank_tol)
+        growing = (c.k >= 1) & (dz > c.dz_prev)
+        failed = ~finite | singular | growing
+        failure = RESULTS.where(
+            ~finite,
+            RESULTS.nonfinite,
+            RESULTS.where(singular, RESULTS.singular_jacobian, RESULTS.corrector_failed),
         )
-        return jax.lax.while_loop(cond, body, c0)
+        converged = ~failed & (dz <= rtol * jnp.linalg.norm(z_new) + atol)
+        first, second = c.k == 0, c.k == 1
+        return _Corrector(
+            z0=c.z0,
+            z=jnp.where(failed, c.z, z_new),
+            t=jnp.where(failed, c.t, nt.tangent),
+            z1=jnp.where(first, z_new, c.z1),
+            k=c.k + 1,
+            converged=converged,
+            failed=failed,
+            failure=failure,
+            dz_prev=dz,
+            dz0=jnp.where(first, dz, c.dz0),
+            dz1=jnp.where(second, dz, c.dz1),
+            r0=jnp.where(first, rn, c.r0),
+            r1=jnp.where(second, rn, c.r1),
+        )
 
     def _next_step_size(self, state, c, z0):
         h = state.h
@@ -311,8 +314,15 @@ class NormalFlow(eqx.Module):
     def step(
         self, homotopy: AbstractHomotopy, a: Float[Array, " n"], args: Any, state: NormalFlowState
     ) -> NormalFlowState:
-        """One predictor-corrector attempt: accepted (the curve advances) or rejected (the step
-        is halved)."""
+        """One corrector iteration (one Jacobian). The first iteration of an attempt starts
+        from the predicted point; once the corrector has converged, failed or spent
+        `max_corrector_iters`, the attempt is decided: accepted (the curve advances) or
+        rejected (the step is halved).
+
+        One Jacobian per call, whatever the phase, keeps the lanes of a vectorised batch
+        in step: none waits while another finishes a longer corrector.
+        """
+        fresh = state.corrector.k == 0
         linear = state.y + state.h * state.yp
         cubic, _ = hermite(
             state.s - state.hold,
@@ -323,8 +333,21 @@ class NormalFlow(eqx.Module):
             state.yp,
             state.s + state.h,
         )
-        z0 = jnp.where(state.first, linear, cubic)
-        c = self._correct(homotopy, a, args, state, z0)
+        predicted = jnp.where(state.first, linear, cubic)
+        c = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(fresh, new, old),
+            _idle_corrector(predicted, state.yp),
+            state.corrector,
+        )
+        c = self._iterate(homotopy, a, args, state, c)
+        ended = c.converged | c.failed | (c.k >= self.max_corrector_iters)
+        decided = self._decide(a, state, c)
+        going = eqx.tree_at(lambda st: (st.corrector, st.num_jac), state, (c, state.num_jac + 1))
+        return jax.tree_util.tree_map(lambda new, old: jnp.where(ended, new, old), decided, going)
+
+    def _decide(self, a, state: NormalFlowState, c: _Corrector) -> NormalFlowState:
+        # The end of a step attempt whose corrector has ended.
+        z0 = c.z0
 
         cos_turn = jnp.dot(c.t, state.yp)
         turn_ok = cos_turn >= math.cos(self.max_turn)
@@ -397,10 +420,11 @@ class NormalFlow(eqx.Module):
             num_iter=state.num_iter + 1,
             num_steps=state.num_steps + accept.astype(jnp.int32),
             num_rejected=state.num_rejected + (~accept).astype(jnp.int32),
-            num_jac=state.num_jac + c.k,
+            num_jac=state.num_jac + 1,
             rec_s=rec_s,
             rec_y=rec_y,
             rec_count=rec_count,
+            corrector=_idle_corrector(y, yp),
         )
         return jax.lax.cond(restart, lambda: self._restart(new), lambda: new)
 

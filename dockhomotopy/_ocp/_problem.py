@@ -324,7 +324,12 @@ class DockingProblem(eqx.Module):
         # u_j (eq. 11) and, for Problem 2, v_j (eq. 19) as rows, in (q_f, t_f) coordinates.
         n = self.num_coordinates
         x = jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))])
-        u = jax.jacfwd(lambda x_: self.pose_conditions(x_[:n], x_[n], args))(x)
+        # ∇F = [J(q_f), −ṙ_t(t_f)] on the matched rows (the robot may give J in closed form).
+        idx = jnp.array(self.match)
+        u = jnp.concatenate(
+            [self.robot.jacobian(end.q_f, args), -self.target.velocity(end.t_f, args)[:, None]],
+            axis=1,
+        )[idx]
         if not self.match_velocity:
             return u, jnp.zeros((0, n + 1), u.dtype)
         a, b = dp1[:, :n], dp1[:, n]
@@ -386,7 +391,7 @@ class DockingProblem(eqx.Module):
             end = self.flow(qdot0, t_f, args)
             u, v = self._gradients(end, None, None, args)
         momentum, hamiltonian_term = self.euler_lagrange.endpoint_terms(end.q_f, end.qdot_f, args)
-        combination = u.T @ d + v.T @ e
+        combination = jnp.sum(u * d[:, None], axis=0) + jnp.sum(v * e[:, None], axis=0)
         parts = [
             momentum - combination[:n],
             self.pose_conditions(end.q_f, t_f, args),

@@ -2,6 +2,7 @@
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, PyTree, Scalar
 
@@ -105,10 +106,43 @@ class Shooting(eqx.Module):
         `(q_f, qdot_f, cost, ok)`: q(t_f), q̇(t_f), ∫₀^{t_f} φ dt, and whether the ODE
         solve succeeded. Where it did not, the first three are NaN.
         """
-        sol = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(t1=True))
-        ok = sol.result == diffrax.RESULTS.successful
-        q_f, qdot_f, cost = (jnp.where(ok, y[-1], jnp.nan) for y in sol.ys)
+        if self.steps is not None:
+            (q_f, qdot_f, cost), ok = self._fixed_steps(euler_lagrange, c0, qdot0, t_f, args)
+        else:
+            sol = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(t1=True))
+            ok = sol.result == diffrax.RESULTS.successful
+            q_f, qdot_f, cost = (y[-1] for y in sol.ys)
+        q_f, qdot_f, cost = (jnp.where(ok, y, jnp.nan) for y in (q_f, qdot_f, cost))
         return q_f, qdot_f, cost, ok
+
+    def _fixed_steps(self, euler_lagrange, c0, qdot0, t_f, args):
+        # The solver's own steps, called directly: with no error control there is nothing
+        # for diffeqsolve's loop to decide, and under jacfwd and vmap its bookkeeping cost
+        # more than the step itself (measured: 1.7 -> 1.2 us per lane for Example 1).
+        dtype = jnp.result_type(c0, qdot0, t_f)
+        y = (c0, qdot0, jnp.zeros((), dtype))
+        term = diffrax.ODETerm(_normalised_field)
+        data = (euler_lagrange, t_f, args)
+        dt = 1.0 / self.steps
+        solver_state = self.solver.init(term, 0.0, dt, y, data)
+
+        def one(i, carry):
+            y, solver_state, ok = carry
+            t0 = i * dt
+            y, _, _, solver_state, result = self.solver.step(
+                term, t0, t0 + dt, y, data, solver_state, False
+            )
+            return y, solver_state, ok & (result == diffrax.RESULTS.successful)
+
+        carry = (y, solver_state, jnp.array(True))
+        if self.steps <= 8:
+            for i in range(self.steps):
+                carry = one(i, carry)
+        else:
+            carry = jax.lax.fori_loop(0, self.steps, one, carry)
+        y, _, ok = carry
+        ok = ok & jnp.all(jnp.isfinite(y[0])) & jnp.all(jnp.isfinite(y[1]))
+        return y, ok
 
     def trajectory(
         self,

@@ -29,6 +29,11 @@ def test_robot_kinematics():
     q = jnp.array([1.0, 2.0, 0.0, jnp.pi / 2, jnp.pi])
     np.testing.assert_allclose(robot.forward(q, args), [1 + 10 - 2, 2 + 10, jnp.pi], atol=1e-12)
     assert robot.jacobian(q, args).shape == (3, 5)
+    # The closed-form Jacobian is autodiff's, for any configuration.
+    for q in jax.random.normal(jax.random.PRNGKey(3), (4, 5)) * 2:
+        np.testing.assert_allclose(
+            robot.jacobian(q, args), jax.jacfwd(robot.forward)(q, args), rtol=0, atol=1e-13
+        )
     # Any number of links.
     robot5 = PlanarManipulator(5)
     assert robot5.num_coordinates == 7

@@ -91,3 +91,18 @@ def test_jacfwd_through_flow():
     eps = 1e-5
     fd = np.stack([(end(z + eps * e) - end(z - eps * e)) / (2 * eps) for e in np.eye(6)], axis=-1)
     np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-6)
+
+
+def test_fixed_steps_match_diffeqsolve():
+    # Fixed steps call the solver's step directly; diffeqsolve with a constant step size
+    # must give the same end point (RK4 on a curved extremal, 4 and 12 steps).
+    el = EulerLagrange(WeightedSpeed())
+    for steps in (4, 12):
+        shooting = Shooting(solver=diffrax.Tsit5(), steps=steps)
+        sol = shooting._solve(el, C0, V, 1.3, None, diffrax.SaveAt(t1=True))
+        q_f, qdot_f, cost, ok = shooting.flow(el, C0, V, 1.3, None)
+        assert bool(ok)
+        for got, want in zip((q_f, qdot_f, cost), sol.ys):
+            np.testing.assert_allclose(got, want[-1], rtol=1e-13, atol=1e-13)
+    nan = Shooting(solver=diffrax.Euler(), steps=1).flow(el, C0, V * jnp.nan, 1.0, None)
+    assert not bool(nan[3]) and np.all(np.isnan(nan[0]))
