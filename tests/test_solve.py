@@ -150,7 +150,7 @@ def test_bad_solve_arguments():
         dh.solve(p, brown_args(), num_anchors=4, anchor_box=(np.ones(5), np.zeros(5)))
 
 
-def test_sharded_over_two_host_devices_matches_one():
+def test_split_over_two_host_devices_matches_one():
     code = textwrap.dedent(
         """
         import jax, numpy as np
@@ -164,6 +164,19 @@ def test_sharded_over_two_host_devices_matches_one():
         assert list(two.result_names()) == list(one.result_names())
         assert np.max(np.abs(np.asarray(two.w) - np.asarray(one.w))) < 1e-12
         assert np.array_equal(np.asarray(two.num_jac), np.asarray(one.num_jac))
+        # Under jit the split is a shard_map of single pools: the same answers.
+        jitted = jax.jit(lambda a: dh.track_batch(brown, a))(anchors)
+        assert np.max(np.abs(np.asarray(jitted.w) - np.asarray(one.w))) < 1e-12
+        # Several hundred lanes per device, concurrently (jaxlib's LAPACK deadlocked here).
+        many = jax.random.uniform(jax.random.PRNGKey(6), (600, 5), minval=-1, maxval=1)
+        both = dh.track_batch(brown, many)
+        assert int(np.sum(np.asarray(both.success))) == 600
+        try:
+            dh.track_batch(brown, anchors, options=dh.NormalFlow(linear_solver="lu"))
+        except ValueError as e:
+            assert "gauss" in str(e) and "CPU devices" in str(e), e
+        else:
+            raise AssertionError("LAPACK over two CPU devices was not refused")
         print("OK", int(np.sum(np.asarray(two.success))))
         """
     )

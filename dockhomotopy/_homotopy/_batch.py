@@ -7,14 +7,16 @@ length times the pool width, not times the whole batch. When the queue is empty 
 stragglers are left, they move to a pool eight times narrower (called from the host; under
 `jit` or `grad` the batch runs in one compiled pool instead).
 
-Over several devices (`jax.devices()`: GPUs, or host devices with
-`XLA_FLAGS=--xla_force_host_platform_device_count=K`) the anchors are split evenly with
-`jax.shard_map`, and each device runs its own pool on its share.
+Over several devices (`jax.devices()`: GPUs, or host devices, one per core, with
+`jax.config.update("jax_num_cpu_devices", K)` before JAX starts) the anchors are split
+evenly and each device runs its own shrinking pools on its share, from one host thread per
+device; under `jit` or `grad` the split is a `jax.shard_map` of single pools instead.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import equinox as eqx
@@ -24,6 +26,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from ._implicit import stop_gradient_arrays
+from ._linalg import resolve
 from ._maps import AbstractHomotopy
 from ._normal_flow import NormalFlow
 from ._results import TrackResult
@@ -161,6 +164,7 @@ def _run_sharded(solver, homotopy, anchors, args, width, chunk, mesh):
 
 
 def _sharded(solver, homotopy, anchors, args, width, chunk, devices):
+    # Under tracing: one pool per device, in one program.
     num = anchors.shape[0]
     pad = (-num) % len(devices)
     padded = jnp.concatenate([anchors, jnp.repeat(anchors[-1:], pad, axis=0)])
@@ -174,6 +178,38 @@ def _sharded(solver, homotopy, anchors, args, width, chunk, devices):
     homotopy, args = eqx.combine(dynamic, static)
     out = _run_sharded(solver, homotopy, jax.device_put(padded, lanes), args, width, chunk, mesh)
     return jax.tree_util.tree_map(lambda x: x[:num], out)
+
+
+def _per_device(solver, homotopy, anchors, args, width, chunk, devices):
+    # Concrete inputs: each device tracks a contiguous share in its own shrinking pools,
+    # driven from its own host thread (JAX releases the GIL while a program runs).
+    shares = [idx for idx in np.array_split(np.arange(anchors.shape[0]), len(devices)) if idx.size]
+    dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
+
+    def run(i):
+        device = devices[i]
+        share = jax.device_put(anchors[shares[i]], device)
+        hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
+        return run_tiers(solver, hom, share, args_i, width, chunk)
+
+    with ThreadPoolExecutor(len(shares)) as pool:
+        parts = list(pool.map(run, range(len(shares))))
+    home = devices[0]
+    return jax.tree_util.tree_map(
+        lambda *xs: jnp.concatenate([jax.device_put(x, home) for x in xs]), *parts
+    )
+
+
+def _check_devices(solver, n1, devices):
+    if len(devices) > 1 and any(d.platform == "cpu" for d in devices):
+        method = resolve(solver.linear_solver, n1)
+        if method != "gauss":
+            raise ValueError(
+                f"track_batch over {len(devices)} CPU devices needs "
+                f"NormalFlow(linear_solver='gauss'), got linear_solver="
+                f"{solver.linear_solver!r} (-> {method!r} for {n1 - 1} unknowns): jaxlib's "
+                "LAPACK kernels can deadlock when several host devices run at once."
+            )
 
 
 def track_batch(
@@ -199,8 +235,9 @@ def track_batch(
     - `width`: how many paths advance side by side (lanes of the vectorised step).
     - `chunk`: steps each lane takes between refills of finished lanes.
     - `devices`: the devices to spread the batch over; default `jax.devices()`. With more
-        than one, the anchors are split evenly (padded with copies of the last anchor,
-        whose results are dropped) and each device tracks its share.
+        than one, the anchors are split evenly and each device tracks its share (on
+        CPU devices the linear solver must then be "gauss", which "auto" is up to 24
+        unknowns).
 
     **Returns:**
 
@@ -211,12 +248,15 @@ def track_batch(
             raise ValueError(f"`{name}` must be an integer >= 1, got {value!r}")
     solver, hom, anchors = prepare(fn, anchors, args, options, homotopy, 2, "anchors")
     devices = tuple(jax.devices() if devices is None else devices)
+    _check_devices(solver, anchors.shape[1] + 1, devices)
+    traced = any(
+        isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
+    )
+    # Under jit or grad the host cannot look at the lanes between pools: single pools.
     if len(devices) <= 1:
-        traced = any(
-            isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
-        )
-        # Under jit or grad the host cannot look at the lanes between pools: one pool.
         if traced:
             return _run_pool_jit(solver, hom, anchors, args, width, chunk)
         return run_tiers(solver, hom, anchors, args, width, chunk)
-    return _sharded(solver, hom, anchors, args, width, chunk, devices)
+    if traced:
+        return _sharded(solver, hom, anchors, args, width, chunk, devices)
+    return _per_device(solver, hom, anchors, args, width, chunk, devices)

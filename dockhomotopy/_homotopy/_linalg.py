@@ -4,12 +4,17 @@ Given the n x (n+1) Jacobian A of the homotopy map and its value r, one factoris
 gives both the unit tangent t (A t = 0, oriented along a reference direction) and the
 minimum-norm (Moore-Penrose) Newton step A^+ r.
 
-Two factorisations are offered. "qr" is HOMPACK's: a QR of A^T. "lu" factors the square
-augmented matrix [A; t_ref^T] with partial pivoting, about half the cost of the QR for the
-small systems here (measured on CPU for n = 9 under vmap: 1.4 us against 2.5 us per lane;
-written-out elimination in jax.numpy was slower than either). Both give the same exact
+Three methods. "gauss" and "lu" both eliminate the square augmented matrix [A; t_ref^T]
+with partial pivoting: "gauss" written out in jax.numpy (unrolled, so for small systems),
+"lu" with LAPACK's getrf/getrs. "qr" is HOMPACK's: a QR of A^T. All give the same exact
 quantities: the tangent solves [A; t_ref^T] x = e_{n+1}, and the min-norm step is any
-solution of A dz = r with its component along the null vector t removed.
+solution of A dz = r with its component along the null vector t removed. "auto" (the
+default) takes "gauss" up to `GAUSS_MAX_SIZE` unknowns and "lu" above.
+
+Measured on this project's 2-core CPU for Example 1 (n = 9) under vmap: "gauss" and "lu"
+about 1.1-1.2 us per lane, "qr" about 2.5 us. "gauss" makes no LAPACK call, which matters
+with several host devices: there, jaxlib's batched LAPACK kernels wait on the thread pool
+that runs the devices' programs, and two devices on two cores deadlock.
 """
 
 from __future__ import annotations
@@ -37,12 +42,54 @@ def lu_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
     return x, jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(m.dtype).tiny)
 
 
-def _newton_tangent_lu(jac, r, t_ref):
+def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
+    """Solves m x = b by Gaussian elimination with partial pivoting written out in
+    jax.numpy (no LAPACK factorisation): rows are never swapped; each step takes the
+    largest unused pivot (the first, on ties), eliminates its column from the unused
+    rows and keeps the pivot row. The kept rows form an upper triangular system.
+
+    **Returns:** `(x, rcond)` as for `lu_solve`.
+    """
+    size = m.shape[0]
+    aug = jnp.concatenate([m, b], axis=1)
+    rows = jnp.arange(size)
+    free = jnp.ones((size,), m.dtype)  # 1 on rows not yet used as a pivot
+    pivot_rows = []
+    for k in range(size):
+        col = jnp.abs(aug[:, k]) * free - (1 - free)
+        first = jnp.min(jnp.where(col == jnp.max(col), rows, size))
+        chosen = (rows == first).astype(m.dtype)
+        prow = chosen @ aug
+        free = free - chosen
+        pivot = prow[k]
+        factor = free * aug[:, k] / jnp.where(pivot == 0, 1.0, pivot)
+        aug = aug - factor[:, None] * prow[None, :]
+        pivot_rows.append(prow)
+    upper = jnp.stack(pivot_rows)
+    pivots = jnp.abs(jnp.diagonal(upper[:, :size]))
+    x = jsl.solve_triangular(upper[:, :size], upper[:, size:], lower=False)
+    return x, jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(m.dtype).tiny)
+
+
+# Largest system "auto" eliminates with `gauss_solve` (unrolled: compile time grows with it).
+GAUSS_MAX_SIZE = 24
+
+METHODS = ("auto", "gauss", "lu", "qr")
+
+
+def resolve(method: str, size: int) -> str:
+    """The concrete method for a square system of `size` unknowns."""
+    if method == "auto":
+        return "gauss" if size <= GAUSS_MAX_SIZE else "lu"
+    return method
+
+
+def _newton_tangent_elimination(jac, r, t_ref, solve):
     n = jac.shape[0]
     m = jnp.concatenate([jac, t_ref[None, :]], axis=0)
     rhs = jnp.zeros((n + 1, 2), jac.dtype)
     rhs = rhs.at[:n, 0].set(r).at[n, 1].set(1.0)
-    x, rcond = lu_solve(m, rhs)
+    x, rcond = solve(m, rhs)
     t = x[:, 1]
     t = t / jnp.linalg.norm(t)  # t . t_ref = 1/||x|| > 0: orientation is kept by construction
     step = x[:, 0]
@@ -72,20 +119,24 @@ def newton_and_tangent(
     - `jac`: the n x (n+1) Jacobian A.
     - `r`: the residual at the point where A was evaluated.
     - `t_ref`: the reference direction (the previous unit tangent).
-    - `method`: "lu" or "qr".
+    - `method`: one of `METHODS`.
 
     **Returns:** a `NewtonTangent` with `step` (n+1), `tangent` (n+1) and `rcond`, a cheap
     estimate of how far the factorised matrix is from singular.
     """
+    method = resolve(method, jac.shape[1])
+    if method == "gauss":
+        return _newton_tangent_elimination(jac, r, t_ref, gauss_solve)
     if method == "lu":
-        return _newton_tangent_lu(jac, r, t_ref)
+        return _newton_tangent_elimination(jac, r, t_ref, lu_solve)
     return _newton_tangent_qr(jac, r, t_ref)
 
 
 def square_solve(jac: Float[Array, "n n"], r: Float[Array, " n"], method: str):
     """Newton step of a square system. **Returns:** `(step, rcond)`."""
-    if method == "lu":
-        x, rcond = lu_solve(jac, r[:, None])
+    method = resolve(method, jac.shape[0])
+    if method in ("gauss", "lu"):
+        x, rcond = (gauss_solve if method == "gauss" else lu_solve)(jac, r[:, None])
         return x[:, 0], rcond
     q, rr = jnp.linalg.qr(jac)
     step = jsl.solve_triangular(rr, q.T @ r, lower=False)

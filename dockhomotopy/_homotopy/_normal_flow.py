@@ -22,7 +22,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ._endgame import land_on_one
 from ._interpolation import hermite
-from ._linalg import newton_and_tangent
+from ._linalg import METHODS, newton_and_tangent
 from ._maps import AbstractHomotopy
 from ._results import RESULTS, Curve, TrackResult
 
@@ -127,8 +127,10 @@ class NormalFlow(eqx.Module):
     - `restarts`: how many times a lost curve (alpha < 0) is restarted from (0, a) with 10x
         tighter tracking tolerances, as HOMPACK advises.
     - `record`: size of the buffer of accepted points kept for plotting (0: none).
-    - `linear_solver`: "lu" (augmented-matrix Gaussian elimination, vectorised; the default)
-        or "qr" (HOMPACK's QR of the transposed Jacobian). Both are exact.
+    - `linear_solver`: "gauss" (elimination of the augmented matrix written out in
+        jax.numpy), "lu" (the same with LAPACK), "qr" (HOMPACK's QR of the transposed
+        Jacobian) or "auto" (the default: "gauss" up to 24 unknowns, "lu" above). All are
+        exact; with several CPU devices only "gauss" is allowed (see `track_batch`).
     - `endgame_iters`: Newton iterations allowed at alpha = 1.
     - `endgame_chords`: at most this many chord iterations on the curve (each two
         normal-flow corrections) shrink the bracket around alpha = 1 before the Newton
@@ -156,7 +158,7 @@ class NormalFlow(eqx.Module):
     rank_tol: float = 1e-13
     restarts: int = 0
     record: int = 0
-    linear_solver: str = eqx.field(static=True, default="lu")
+    linear_solver: str = eqx.field(static=True, default="auto")
     endgame_iters: int = 8
     endgame_chords: int = 3
 
@@ -196,9 +198,9 @@ class NormalFlow(eqx.Module):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):
                 raise ValueError(f"NormalFlow: `{name}` must be an integer >= 0, got {value!r}")
-        if self.linear_solver not in ("lu", "qr"):
+        if self.linear_solver not in METHODS:
             raise ValueError(
-                f"NormalFlow: `linear_solver` must be 'lu' or 'qr', got {self.linear_solver!r}"
+                f"NormalFlow: `linear_solver` must be one of {METHODS}, got {self.linear_solver!r}"
             )
 
     # -- the loop ---------------------------------------------------------------------

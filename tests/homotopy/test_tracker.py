@@ -12,7 +12,7 @@ from tests.helpers import brown
 HOMPACK = dh.NormalFlow(rtol=5e-5, atol=5e-5, answer_rtol=1e-10, answer_atol=1e-10)
 
 
-@pytest.mark.parametrize("linear_solver", ["lu", "qr"])
+@pytest.mark.parametrize("linear_solver", ["auto", "gauss", "lu", "qr"])
 def test_brown_5_matches_hompack90(linear_solver):
     # HOMPACK90's FIXPNF on this problem: arc length 2.676, 19 Jacobian evaluations.
     opts = dh.NormalFlow(rtol=5e-5, atol=5e-5, linear_solver=linear_solver)

@@ -1,0 +1,67 @@
+"""The corrector's linear algebra: the written-out elimination against LAPACK and QR."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dockhomotopy._homotopy._linalg import (
+    GAUSS_MAX_SIZE,
+    gauss_solve,
+    lu_solve,
+    newton_and_tangent,
+    resolve,
+    square_solve,
+)
+
+jax.config.update("jax_enable_x64", True)
+
+
+def _matrices():
+    key = jax.random.PRNGKey(11)
+    out = [jax.random.normal(k, (10, 10)) for k in jax.random.split(key, 4)]
+    # A zero leading diagonal and a block of zeros: no elimination without pivoting works.
+    m = np.asarray(out[0]).copy()
+    m[:4, :4] = 0.0
+    out.append(jnp.asarray(m))
+    # Equal magnitudes in a column (ties between candidate pivots).
+    out.append(jnp.asarray(np.kron(np.eye(5), [[1.0, 2.0], [-1.0, 3.0]])))
+    return out
+
+
+@pytest.mark.parametrize("index", range(6))
+def test_gauss_solve_matches_lapack(index):
+    m = _matrices()[index]
+    b = jax.random.normal(jax.random.PRNGKey(index), (10, 2))
+    x, rcond = jax.jit(gauss_solve)(m, b)
+    x_lu, rcond_lu = lu_solve(m, b)
+    np.testing.assert_allclose(m @ x, b, atol=1e-11)
+    np.testing.assert_allclose(x, x_lu, rtol=1e-9, atol=1e-9)
+    assert 0 < float(rcond) <= 1 and 0 < float(rcond_lu) <= 1
+
+
+def test_gauss_solve_flags_a_singular_matrix():
+    m = np.asarray(_matrices()[0]).copy()
+    m[3] = 2 * m[5]
+    _, rcond = gauss_solve(jnp.asarray(m), jnp.ones((10, 1)))
+    assert float(rcond) < 1e-13
+
+
+@pytest.mark.parametrize("method", ["gauss", "lu", "qr"])
+def test_newton_and_tangent_methods_agree(method):
+    jac = jax.random.normal(jax.random.PRNGKey(2), (9, 10))
+    r = jax.random.normal(jax.random.PRNGKey(3), (9,))
+    t_ref = jnp.ones(10) / jnp.sqrt(10.0)
+    nt = jax.vmap(lambda j, r: newton_and_tangent(j, r, t_ref, method))(jac[None], r[None])
+    step, t = nt.step[0], nt.tangent[0]
+    np.testing.assert_allclose(jac @ t, 0, atol=1e-12)
+    assert abs(float(jnp.linalg.norm(t)) - 1) < 1e-13 and float(t @ t_ref) > 0
+    np.testing.assert_allclose(step, jnp.linalg.pinv(jac) @ r, atol=1e-11)
+    dw, _ = square_solve(jac[:, :9], r, method)
+    np.testing.assert_allclose(jac[:, :9] @ dw, r, atol=1e-11)
+
+
+def test_auto_picks_elimination_for_small_systems():
+    assert resolve("auto", GAUSS_MAX_SIZE) == "gauss"
+    assert resolve("auto", GAUSS_MAX_SIZE + 1) == "lu"
+    assert resolve("qr", 5) == "qr"
