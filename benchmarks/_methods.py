@@ -29,15 +29,20 @@ OPTX_RTOL, OPTX_ATOL = 1e-10, 1e-12
 OPTX_MAX_STEPS = 100
 
 
-def dockhomotopy_track(problem, args, anchors, *, repeats: int = 2) -> Outcome:
-    """`dh.track_batch` on the JAX shooting residual, default options."""
+def dockhomotopy_track(
+    problem, args, anchors, *, repeats: int = 2, devices=None, label="dockhomotopy"
+) -> Outcome:
+    """`dh.track_batch` on the JAX shooting residual, default options, on `devices`
+    (default: the first device only, i.e. one core of a CPU)."""
     anchors = jnp.asarray(anchors)
+    devices = jax.devices()[:1] if devices is None else devices
     result, first, warm = timed(
-        lambda: dh.track_batch(problem.residual, anchors, args), repeats=repeats
+        lambda: dh.track_batch(problem.residual, anchors, args, devices=devices),
+        repeats=repeats,
     )
     counts = {k: v for k, v in result.counts().items() if v}
     return Outcome(
-        "dockhomotopy",
+        label,
         np.asarray(result.w),
         max(first - warm, 0.0),
         warm,

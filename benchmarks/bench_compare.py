@@ -7,7 +7,8 @@ multipliers in [-1, 1], t_f in [0.5, 3]); every anchor is also the initial guess
 alternatives:
 
 - `example1`: Example 1, β = 45° (Problem 1, φ = q̇ᵀq̇, 9 unknowns): dockhomotopy
-  `track_batch`; `scipy.optimize.root` hybr and lm on the NumPy residual (finite-difference
+  `track_batch` on one core, and on all cores (`dockhomotopy-cores`: one host device per
+  core, `--cores`); `scipy.optimize.root` hybr and lm on the NumPy residual (finite-difference
   Jacobians); optimistix Newton and Levenberg–Marquardt under `jax.vmap`; CasADi + IPOPT on
   the same necessary conditions when `casadi` is installed.
 - `weighted`: Problem 1 with φ = q̇ᵀM(q)q̇ (curved extremals, 8 unknowns): dockhomotopy
@@ -25,6 +26,7 @@ optimistix-newton, optimistix-lm, casadi-ipopt). Writes results/compare.json
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -72,6 +74,7 @@ except ImportError:  # run as a script
 PROBLEMS = ("example1", "weighted", "example3")
 METHODS = (
     "dockhomotopy",
+    "dockhomotopy-cores",
     "scipy-hybr",
     "scipy-lm",
     "optimistix-newton",
@@ -106,6 +109,17 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
     anchors = anchors_for(problem, num)
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=repeats)),
+        (
+            "dockhomotopy-cores",
+            lambda: dockhomotopy_track(
+                problem,
+                args,
+                anchors,
+                repeats=repeats,
+                devices=jax.devices(),
+                label=f"dockhomotopy-cores ({len(jax.devices())} devices)",
+            ),
+        ),
         ("scipy-hybr", lambda: scipy_root(problem1_residual, a, anchors, "hybr")),
         ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm")),
         (
@@ -118,6 +132,8 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
     outcomes = []
     for name, go in plan:
         if not _selected(only, "example1", name):
+            continue
+        if name == "dockhomotopy-cores" and len(jax.devices()) < 2:
             continue
         if name == "casadi-ipopt" and not casadi_available():
             notes.append(
@@ -186,7 +202,16 @@ def main(argv=None):
         "--repeats", type=int, default=1, help="warm calls of each JAX method (best is kept)"
     )
     parser.add_argument("--results-dir", default=None, help="where to write the JSON")
+    parser.add_argument(
+        "--cores",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="host devices for dockhomotopy-cores (default: all cores)",
+    )
     opts = parser.parse_args(argv)
+    if opts.cores > 1:
+        # Before JAX starts its CPU backend: one host device per core.
+        jax.config.update("jax_num_cpu_devices", opts.cores)
     only = {s.strip() for s in opts.only.split(",") if s.strip()}
     unknown = only - set(PROBLEMS) - set(METHODS)
     if unknown:
@@ -213,6 +238,9 @@ def main(argv=None):
     for name, rows in sections.items():
         r = ratio(rows, "dockhomotopy", "scipy-hybr")
         ratios[name] = {"dockhomotopy_over_scipy_hybr": r, "target": TARGETS.get(name)}
+        cores = next((x["method"] for x in rows if x["method"].startswith("dockhomotopy-")), None)
+        if cores:
+            ratios[name]["all_cores_over_scipy_hybr_one_core"] = ratio(rows, cores, "scipy-hybr")
 
     payload = {
         "benchmark": "compare",
@@ -239,6 +267,9 @@ def main(argv=None):
             target = TARGETS.get(name)
             goal = f" (target >= {target:g}x)" if target else ""
             print(f"\ndockhomotopy / scipy-hybr verified solutions per second: {r:.3g}x{goal}")
+        rc = ratios[name].get("all_cores_over_scipy_hybr_one_core")
+        if rc is not None:
+            print(f"dockhomotopy on all cores / scipy-hybr (one process): {rc:.3g}x")
     for note in notes:
         print(f"\nnote: {note}")
     print(f"\nwrote {path}")

@@ -84,9 +84,12 @@ def test_deterministic_for_a_key():
 def test_failed_verification_is_a_failure():
     # With an impossible residual tolerance no tracker success survives re-verification.
     p = BrownProblem()
+    # (Brown's root is (1, ..., 1), so a landing can hit it exactly: ||F|| = 0 passes any
+    # tolerance, and only such exact landings may count as reached.)
     report = dh.solve(p, brown_args(), num_anchors=8, residual_tol=1e-300, classify=False)
-    assert report.reached == 0 and report.solutions == []
-    assert report.results["unverified"] == int(np.sum(np.asarray(report.track.success)))
+    assert all(s.residual == 0.0 for s in report.solutions)
+    successes = int(np.sum(np.asarray(report.track.success)))
+    assert report.results["unverified"] + report.reached == successes
     assert report.results["unverified"] >= 6
     assert sum(report.results.values()) == 8
 

@@ -188,9 +188,10 @@ def _per_device(solver, homotopy, anchors, args, width, chunk, devices):
 
     def run(i):
         device = devices[i]
-        share = jax.device_put(anchors[shares[i]], device)
-        hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
-        return run_tiers(solver, hom, share, args_i, width, chunk)
+        with jax.default_device(device):  # thread-local: the pools' own arrays live here
+            share = jax.device_put(anchors[shares[i]], device)
+            hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
+            return run_tiers(solver, hom, share, args_i, width, chunk)
 
     with ThreadPoolExecutor(len(shares)) as pool:
         parts = list(pool.map(run, range(len(shares))))
