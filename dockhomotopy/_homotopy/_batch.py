@@ -58,15 +58,14 @@ def advance(solver, homotopy, anchors, args, states, queue, count, width, chunk,
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
 
     def run_chunk(state, a):
-        def cond(carry):
-            st, k = carry
-            return ~solver.terminate(st) & (k < chunk)
+        # A fixed trip count, with ended lanes held: under vmap a while loop would add a
+        # batched predicate and a select of the whole state to every iteration.
+        def body(_, st):
+            new = solver.step(hom, a, args_nd, st)
+            ended = solver.terminate(st)
+            return jax.tree_util.tree_map(lambda x, y: jnp.where(ended, y, x), new, st)
 
-        def body(carry):
-            st, k = carry
-            return solver.step(hom, a, args_nd, st), k + 1
-
-        return jax.lax.while_loop(cond, body, (state, jnp.zeros((), jnp.int32)))[0]
+        return jax.lax.fori_loop(0, chunk, body, state)
 
     def pool_cond(carry):
         states, slots, nxt = carry
