@@ -7,7 +7,11 @@ sizes follow HOMPACK's ideal contraction / residual / distance ratios; a failed 
 halves the step. The tangent's orientation is carried by continuity, so alpha may decrease
 and increase freely along the curve.
 
-The solver follows the optimistix loop: `init`, `step`, `terminate`, `postprocess`.
+The solver follows the optimistix loop: `init`, `step`, `terminate`, `postprocess`. One
+`step` is one corrector iteration (one Jacobian): the state carries the corrector in
+progress, and the step attempt is accepted or rejected on the iteration that ends it. The
+curve is the one a loop of whole predictor-corrector attempts would give, but the lanes of
+a vectorised batch never wait while another lane finishes a longer corrector.
 """
 
 from __future__ import annotations
