@@ -72,9 +72,43 @@ def as_anchors(a: ArrayLike, ndim: int, name: str) -> Array:
     return a
 
 
+# Maps already checked, by (homotopy, n, the avals of args): tracing a residual to check its
+# output shape cost ~20 ms a call, 13% of a 1024-anchor Example 1 batch.
+_CHECKED: dict = {}
+
+
+def _check_key(homotopy, n, args):
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    avals = tuple(
+        (np.shape(x), str(getattr(x, "dtype", type(x).__name__)))
+        if eqx.is_array_like(x)
+        else ("static", x)
+        for x in leaves
+    )
+    key = (homotopy, n, treedef, avals)
+    try:
+        hash(key)
+    except TypeError:  # a map or an args leaf that cannot be hashed: check every time
+        return None
+    return key
+
+
 def check_map(homotopy: AbstractHomotopy, a: Array, args: Any):
     """The map must send an (n,) float64 `w` to an (n,) float64 residual."""
     n = a.shape[-1]
+    key = _check_key(homotopy, n, args)
+    if key is not None and key in _CHECKED:
+        return
+    _check_map(homotopy, n, args)
+    if key is not None:
+        if len(_CHECKED) >= 256:
+            _CHECKED.clear()
+        _CHECKED[key] = True
+
+
+def _check_map(homotopy: AbstractHomotopy, n: int, args: Any):
     w = jax.ShapeDtypeStruct((n,), jnp.float64)
     maps = (
         ("F(w)", lambda w: homotopy.target(w, w, args)),

@@ -193,6 +193,22 @@ class TestValidation:
         with pytest.raises(TypeError, match="float64"):
             dh.track(lambda w, args: w.astype(jnp.float32), jnp.zeros(3))
 
+    def test_checked_maps_are_remembered_by_args_shapes(self):
+        # A map that passed is not traced again for the same args shapes, but new shapes in
+        # args are checked afresh (here they make the output the wrong size).
+        def f(w, args):
+            return w * args["s"]
+
+        from dockhomotopy._homotopy import _track
+
+        ok = {"s": jnp.ones(3)}
+        dh.track_batch(f, jnp.zeros((2, 3)), ok)
+        assert any(getattr(key[0], "fn", None) is f for key in _track._CHECKED)
+        with pytest.raises(ValueError, match="shape"):
+            dh.track_batch(f, jnp.zeros((2, 3)), {"s": jnp.ones((2, 3))})
+        with pytest.raises(ValueError, match="shape"):  # a failed check is not remembered
+            dh.track_batch(f, jnp.zeros((2, 3)), {"s": jnp.ones((2, 3))})
+
     def test_float32_anchor_is_promoted(self):
         r = dh.track(brown, np.zeros(5, np.float32), options=HOMPACK)
         assert r.w.dtype == jnp.float64 and bool(r.success)
