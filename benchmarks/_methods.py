@@ -72,6 +72,35 @@ def scipy_root(residual, a, anchors, method: str, *, label: str | None = None) -
     return Outcome(label or f"scipy-{method}", ws, 0.0, run, note=note)
 
 
+def _root_chunk(residual, a, anchors, method):
+    # One worker's share of `scipy_root_processes` (top level, so that it pickles).
+    out = scipy_root(residual, a, anchors, method)
+    failures = int(out.note.split()[0]) if out.note else 0
+    return out.ws, failures
+
+
+def _ready(_):
+    return True
+
+
+def scipy_root_processes(residual, a, anchors, method: str, processes: int) -> Outcome:
+    """`scipy_root` multistart spread over `processes` worker processes (spawned, so that
+    no JAX thread is forked); the workers' start-up is not timed."""
+    import multiprocessing
+
+    anchors = np.asarray(anchors, dtype=np.float64)
+    chunks = [c for c in np.array_split(anchors, 4 * processes) if len(c)]
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        pool.map(_ready, range(processes))
+        t0 = time.perf_counter()
+        parts = pool.starmap(_root_chunk, [(residual, a, c, method) for c in chunks])
+        run = time.perf_counter() - t0
+    ws = np.concatenate([w for w, _ in parts])
+    failures = sum(f for _, f in parts)
+    note = f"{processes} processes" + (f", {failures} raised" if failures else "")
+    return Outcome(f"scipy-{method}-cores ({processes} processes)", ws, 0.0, run, note=note)
+
+
 def _optx_solver(name: str):
     if name == "newton":
         return optx.Newton(rtol=OPTX_RTOL, atol=OPTX_ATOL)

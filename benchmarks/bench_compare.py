@@ -46,6 +46,7 @@ try:
         dockhomotopy_track,
         optimistix_solve,
         scipy_root,
+        scipy_root_processes,
     )
     from ._numpy_residual import (
         numpy_args,
@@ -63,6 +64,7 @@ except ImportError:  # run as a script
         dockhomotopy_track,
         optimistix_solve,
         scipy_root,
+        scipy_root_processes,
     )
     from _numpy_residual import (
         numpy_args,
@@ -76,6 +78,7 @@ METHODS = (
     "dockhomotopy",
     "dockhomotopy-cores",
     "scipy-hybr",
+    "scipy-hybr-cores",
     "scipy-lm",
     "optimistix-newton",
     "optimistix-lm",
@@ -121,6 +124,10 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
             ),
         ),
         ("scipy-hybr", lambda: scipy_root(problem1_residual, a, anchors, "hybr")),
+        (
+            "scipy-hybr-cores",
+            lambda: scipy_root_processes(problem1_residual, a, anchors, "hybr", len(jax.devices())),
+        ),
         ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm")),
         (
             "optimistix-newton",
@@ -133,7 +140,7 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
     for name, go in plan:
         if not _selected(only, "example1", name):
             continue
-        if name == "dockhomotopy-cores" and len(jax.devices()) < 2:
+        if name in ("dockhomotopy-cores", "scipy-hybr-cores") and len(jax.devices()) < 2:
             continue
         if name == "casadi-ipopt" and not casadi_available():
             notes.append(
@@ -239,8 +246,13 @@ def main(argv=None):
         r = ratio(rows, "dockhomotopy", "scipy-hybr")
         ratios[name] = {"dockhomotopy_over_scipy_hybr": r, "target": TARGETS.get(name)}
         cores = next((x["method"] for x in rows if x["method"].startswith("dockhomotopy-")), None)
+        scipy_cores = next(
+            (x["method"] for x in rows if x["method"].startswith("scipy-hybr-cores")), None
+        )
         if cores:
             ratios[name]["all_cores_over_scipy_hybr_one_core"] = ratio(rows, cores, "scipy-hybr")
+        if cores and scipy_cores:
+            ratios[name]["all_cores_over_scipy_hybr_all_cores"] = ratio(rows, cores, scipy_cores)
 
     payload = {
         "benchmark": "compare",
@@ -270,6 +282,9 @@ def main(argv=None):
         rc = ratios[name].get("all_cores_over_scipy_hybr_one_core")
         if rc is not None:
             print(f"dockhomotopy on all cores / scipy-hybr (one process): {rc:.3g}x")
+        rcc = ratios[name].get("all_cores_over_scipy_hybr_all_cores")
+        if rcc is not None:
+            print(f"dockhomotopy on all cores / scipy-hybr on as many processes: {rcc:.3g}x")
     for note in notes:
         print(f"\nnote: {note}")
     print(f"\nwrote {path}")

@@ -2,6 +2,7 @@
 script runs end to end in --quick mode and writes its JSON."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -128,6 +129,10 @@ def test_bench_compare_quick(tmp_path):
         for row in rows:
             assert 0.0 <= row["verified"] <= 1.0 and 0.0 <= row["at_best"] <= row["verified"]
             assert row["run_s"] > 0 and row["compile_s"] >= 0
+    if (os.cpu_count() or 1) > 1:  # one host device and one scipy process per core
+        assert any(m.startswith("dockhomotopy-cores") for m in methods)
+        assert any(m.startswith("scipy-hybr-cores") for m in methods)
+        assert payload["ratios"]["example1"]["all_cores_over_scipy_hybr_all_cores"] is not None
     dock = {r["method"]: r for r in payload["sections"]["example1"]}["dockhomotopy"]
     assert dock["verified"] > 0.5
     assert "| method |" in out
