@@ -31,15 +31,20 @@ class NewtonTangent(eqx.Module):
     rcond: Float[Array, ""]
 
 
+def _pivot_ratio(diagonal: Float[Array, " N"]) -> Float[Array, ""]:
+    # min |pivot| / max |pivot| of a triangular factor: 0 when singular.
+    pivots = jnp.abs(diagonal)
+    return jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(diagonal.dtype).tiny)
+
+
 def lu_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
     """Solves m x = b by LU with partial pivoting (LAPACK's getrf/getrs on the CPU).
 
     **Returns:** `(x, rcond)` where `rcond` = min |pivot| / max |pivot| (0 when singular).
     """
     lu, piv = jsl.lu_factor(m)
-    pivots = jnp.abs(jnp.diagonal(lu))
     x = jsl.lu_solve((lu, piv), b)
-    return x, jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(m.dtype).tiny)
+    return x, _pivot_ratio(jnp.diagonal(lu))
 
 
 def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
@@ -66,15 +71,17 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
         aug = aug - factor[:, None] * prow[None, :]
         pivot_rows.append(prow)
     upper = jnp.stack(pivot_rows)
-    pivots = jnp.abs(jnp.diagonal(upper[:, :size]))
     x = jsl.solve_triangular(upper[:, :size], upper[:, size:], lower=False)
-    return x, jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(m.dtype).tiny)
+    return x, _pivot_ratio(jnp.diagonal(upper[:, :size]))
 
 
 # Largest system "auto" eliminates with `gauss_solve` (unrolled: compile time grows with it).
 GAUSS_MAX_SIZE = 24
 
 METHODS = ("auto", "gauss", "lu", "qr")
+
+# The methods that eliminate a square system, and their solvers.
+_ELIMINATION = {"gauss": gauss_solve, "lu": lu_solve}
 
 
 def resolve(method: str, size: int) -> str:
@@ -104,8 +111,7 @@ def _newton_tangent_qr(jac, r, t_ref):
     t = q[:, n]
     t = jnp.where(jnp.dot(t, t_ref) < 0, -t, t)
     step = q[:, :n] @ jsl.solve_triangular(r1.T, r, lower=True)
-    diag = jnp.abs(jnp.diagonal(r1))
-    rcond = jnp.min(diag) / jnp.maximum(jnp.max(diag), jnp.finfo(jac.dtype).tiny)
+    rcond = _pivot_ratio(jnp.diagonal(r1))
     return NewtonTangent(step, t, rcond)
 
 
@@ -125,20 +131,17 @@ def newton_and_tangent(
     estimate of how far the factorised matrix is from singular.
     """
     method = resolve(method, jac.shape[1])
-    if method == "gauss":
-        return _newton_tangent_elimination(jac, r, t_ref, gauss_solve)
-    if method == "lu":
-        return _newton_tangent_elimination(jac, r, t_ref, lu_solve)
+    if method in _ELIMINATION:
+        return _newton_tangent_elimination(jac, r, t_ref, _ELIMINATION[method])
     return _newton_tangent_qr(jac, r, t_ref)
 
 
 def square_solve(jac: Float[Array, "n n"], r: Float[Array, " n"], method: str):
     """Newton step of a square system. **Returns:** `(step, rcond)`."""
     method = resolve(method, jac.shape[0])
-    if method in ("gauss", "lu"):
-        x, rcond = (gauss_solve if method == "gauss" else lu_solve)(jac, r[:, None])
+    if method in _ELIMINATION:
+        x, rcond = _ELIMINATION[method](jac, r[:, None])
         return x[:, 0], rcond
     q, rr = jnp.linalg.qr(jac)
     step = jsl.solve_triangular(rr, q.T @ r, lower=False)
-    diag = jnp.abs(jnp.diagonal(rr))
-    return step, jnp.min(diag) / jnp.maximum(jnp.max(diag), jnp.finfo(jac.dtype).tiny)
+    return step, _pivot_ratio(jnp.diagonal(rr))
