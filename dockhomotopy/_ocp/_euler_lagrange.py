@@ -36,7 +36,7 @@ class SquaredSpeed(AbstractLagrangian):
 
     def __call__(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree) -> Scalar:
         del q, args
-        return jnp.sum(qdot * qdot)
+        return jnp.dot(qdot, qdot)
 
     def acceleration(self, q: Float[Array, " n"], qdot: Float[Array, " n"], args: PyTree):
         # Straight lines: q̈ = 0, so Tsit5's error estimate vanishes and one step suffices.
@@ -177,4 +177,4 @@ class EulerLagrange(eqx.Module):
         `(∂φ/∂q̇, φ − ∂φ/∂q̇ · q̇)` evaluated at (q, q̇).
         """
         phi, momentum = jax.value_and_grad(self.lagrangian, argnums=1)(q, qdot, args)
-        return momentum, phi - jnp.sum(momentum * qdot)
+        return momentum, phi - momentum @ qdot

@@ -391,7 +391,7 @@ class DockingProblem(eqx.Module):
             end = self.flow(qdot0, t_f, args)
             u, v = self._gradients(end, None, None, args)
         momentum, hamiltonian_term = self.euler_lagrange.endpoint_terms(end.q_f, end.qdot_f, args)
-        combination = jnp.sum(u * d[:, None], axis=0) + jnp.sum(v * e[:, None], axis=0)
+        combination = u.T @ d + v.T @ e
         parts = [
             momentum - combination[:n],
             self.pose_conditions(end.q_f, t_f, args),
