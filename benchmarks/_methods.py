@@ -55,10 +55,19 @@ def scipy_root(residual, a, anchors, method: str, *, label: str | None = None) -
 
     No Jacobian is passed (finite differences, scipy's default); `tol=1e-12`.
     """
+    t0 = time.perf_counter()
+    ws, failures = _root_all(residual, a, anchors, method)
+    run = time.perf_counter() - t0
+    note = f"{failures} raised" if failures else ""
+    return Outcome(label or f"scipy-{method}", ws, 0.0, run, note=note)
+
+
+def _root_all(residual, a, anchors, method):
+    # The multistart loop: `(end points, how many starts raised)`. Top level, so that
+    # `scipy_root_processes` can hand shares of it to worker processes.
     anchors = np.asarray(anchors, dtype=np.float64)
     ws = np.full_like(anchors, np.nan)
     failures = 0
-    t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # overflow in cos/sin far from the box, etc.
         with np.errstate(all="ignore"):
@@ -67,16 +76,7 @@ def scipy_root(residual, a, anchors, method: str, *, label: str | None = None) -
                     ws[i] = root(residual, x0, args=(a,), method=method, tol=SCIPY_TOL).x
                 except (ValueError, FloatingPointError, np.linalg.LinAlgError):
                     failures += 1
-    run = time.perf_counter() - t0
-    note = f"{failures} raised" if failures else ""
-    return Outcome(label or f"scipy-{method}", ws, 0.0, run, note=note)
-
-
-def _root_chunk(residual, a, anchors, method):
-    # One worker's share of `scipy_root_processes` (top level, so that it pickles).
-    out = scipy_root(residual, a, anchors, method)
-    failures = int(out.note.split()[0]) if out.note else 0
-    return out.ws, failures
+    return ws, failures
 
 
 def _ready(_):
@@ -93,7 +93,7 @@ def scipy_root_processes(residual, a, anchors, method: str, processes: int) -> O
     with multiprocessing.get_context("spawn").Pool(processes) as pool:
         pool.map(_ready, range(processes))
         t0 = time.perf_counter()
-        parts = pool.starmap(_root_chunk, [(residual, a, c, method) for c in chunks])
+        parts = pool.starmap(_root_all, [(residual, a, c, method) for c in chunks])
         run = time.perf_counter() - t0
     ws = np.concatenate([w for w, _ in parts])
     failures = sum(f for _, f in parts)
