@@ -323,7 +323,6 @@ class DockingProblem(eqx.Module):
     def _gradients(self, end: Endpoint, dp1, dp2, args):
         # u_j (eq. 11) and, for Problem 2, v_j (eq. 19) as rows, in (q_f, t_f) coordinates.
         n = self.num_coordinates
-        x = jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))])
         # ∇F = [J(q_f), −ṙ_t(t_f)] on the matched rows (the robot may give J in closed form).
         idx = jnp.array(self.match)
         u = jnp.concatenate(
@@ -345,7 +344,7 @@ class DockingProblem(eqx.Module):
             p = end.qdot_f + dp_dq @ dq + dp_dt * dt
             return self.velocity_conditions(x_[:n], p, x_[n], args)
 
-        v = jax.jacfwd(h)(x)
+        v = jax.jacfwd(h)(jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))]))
         return u, v
 
     def constraint_gradients(
