@@ -5,16 +5,18 @@ gives both the unit tangent t (A t = 0, oriented along a reference direction) an
 minimum-norm (Moore-Penrose) Newton step A^+ r.
 
 Three methods. "gauss" and "lu" both eliminate the square augmented matrix [A; t_ref^T]
-with partial pivoting: "gauss" written out in jax.numpy (unrolled, so for small systems),
-"lu" with LAPACK's getrf/getrs. "qr" is HOMPACK's: a QR of A^T. All give the same exact
-quantities: the tangent solves [A; t_ref^T] x = e_{n+1}, and the min-norm step is any
-solution of A dz = r with its component along the null vector t removed. "auto" (the
-default) takes "gauss" up to `GAUSS_MAX_SIZE` unknowns and "lu" above.
+with partial pivoting: "gauss" by Gauss-Jordan elimination written out in jax.numpy
+(unrolled, so for small systems), "lu" with LAPACK's getrf/getrs. "qr" is HOMPACK's: a QR
+of A^T. All give the same exact quantities: the tangent solves [A; t_ref^T] x = e_{n+1},
+and the min-norm step is any solution of A dz = r with its component along the null vector
+t removed. "auto" (the default) takes "gauss" up to `GAUSS_MAX_SIZE` unknowns and "lu"
+above.
 
-Measured on this project's 2-core CPU for Example 1 (n = 9) under vmap: "gauss" and "lu"
-about 1.1-1.2 us per lane, "qr" about 2.5 us. "gauss" makes no LAPACK call, which matters
-with several host devices: there, jaxlib's batched LAPACK kernels wait on the thread pool
-that runs the devices' programs, and two devices on two cores deadlock.
+Measured on this project's 2-core CPU for Example 1 (n = 9) under vmap (64 lanes): "gauss"
+about 0.42 us per lane (its earlier form, elimination below the pivots plus LAPACK's
+triangular solve, 1.0 us), "lu" about 1.2 us, "qr" about 2.5 us. "gauss" makes no LAPACK
+call, which matters with several host devices: there, jaxlib's batched LAPACK kernels wait
+on the thread pool that runs the devices' programs, and two devices on two cores deadlock.
 """
 
 from __future__ import annotations
@@ -48,31 +50,35 @@ def lu_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
 
 
 def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
-    """Solves m x = b by Gaussian elimination with partial pivoting written out in
-    jax.numpy (no LAPACK factorisation): rows are never swapped; each step takes the
-    largest unused pivot (the first, on ties), eliminates its column from the unused
-    rows and keeps the pivot row. The kept rows form an upper triangular system.
+    """Solves m x = b by Gauss-Jordan elimination with partial pivoting, written out in
+    jax.numpy (no LAPACK call). Rows are never swapped: step k takes the largest unused
+    pivot in column k (the first, on ties) and eliminates column k from every other row,
+    used or not, so that no triangular solve is left at the end; the columns already
+    eliminated are dropped as it goes. Its forward error is that of LU with partial
+    pivoting (what a Newton step needs); its residual ||m x - b|| can be larger by up to
+    the condition number (Peters & Wilkinson, 1975).
 
     **Returns:** `(x, rcond)` as for `lu_solve`.
     """
     size = m.shape[0]
-    aug = jnp.concatenate([m, b], axis=1)
+    rest = jnp.concatenate([m, b], axis=1)  # columns k.. of the augmented matrix
     rows = jnp.arange(size)
-    free = jnp.ones((size,), m.dtype)  # 1 on rows not yet used as a pivot
-    pivot_rows = []
-    for k in range(size):
-        col = jnp.abs(aug[:, k]) * free - (1 - free)
-        first = jnp.min(jnp.where(col == jnp.max(col), rows, size))
-        chosen = (rows == first).astype(m.dtype)
-        prow = chosen @ aug
-        free = free - chosen
-        pivot = prow[k]
-        factor = free * aug[:, k] / jnp.where(pivot == 0, 1.0, pivot)
-        aug = aug - factor[:, None] * prow[None, :]
-        pivot_rows.append(prow)
-    upper = jnp.stack(pivot_rows)
-    x = jsl.solve_triangular(upper[:, :size], upper[:, size:], lower=False)
-    return x, _pivot_ratio(jnp.diagonal(upper[:, :size]))
+    free = jnp.ones((size,), jnp.bool_)  # rows not yet used as a pivot
+    chosen, pivots = [], []
+    for _ in range(size):
+        col = rest[:, 0]
+        first = jnp.argmax(jnp.where(free, jnp.abs(col), -1.0))
+        prow = rest[first]
+        pivot = prow[0]
+        others = rows != first
+        free = free & others
+        factor = jnp.where(others, col / jnp.where(pivot == 0, 1.0, pivot), 0.0)
+        rest = rest[:, 1:] - factor[:, None] * prow[None, 1:]
+        chosen.append(first)
+        pivots.append(pivot)
+    pivots = jnp.stack(pivots)
+    x = rest[jnp.stack(chosen)] / pivots[:, None]
+    return x, _pivot_ratio(pivots)
 
 
 # Largest system "auto" eliminates with `gauss_solve` (unrolled: compile time grows with it).

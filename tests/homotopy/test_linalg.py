@@ -40,6 +40,22 @@ def test_gauss_solve_matches_lapack(index):
     assert 0 < float(rcond) <= 1 and 0 < float(rcond_lu) <= 1
 
 
+def test_gauss_solve_forward_error_on_an_ill_conditioned_matrix():
+    # Gauss-Jordan's forward error is LU's (its residual may be larger): cond = 1e10.
+    rng = np.random.default_rng(0)
+    u, _ = np.linalg.qr(rng.normal(size=(10, 10)))
+    v, _ = np.linalg.qr(rng.normal(size=(10, 10)))
+    m = u @ np.diag(np.logspace(0, -10, 10)) @ v.T
+    b = rng.normal(size=(10, 2))
+    x, rcond = gauss_solve(jnp.asarray(m), jnp.asarray(b))
+    x_lu, _ = lu_solve(jnp.asarray(m), jnp.asarray(b))
+    x_ref = np.linalg.solve(m, b)
+    scale = np.abs(x_ref).max()
+    err, err_lu = np.abs(x - x_ref).max() / scale, np.abs(x_lu - x_ref).max() / scale
+    assert err < 1e-5 and err < 100 * max(err_lu, 1e-16)
+    assert float(rcond) < 1e-6
+
+
 def test_gauss_solve_flags_a_singular_matrix():
     m = np.asarray(_matrices()[0]).copy()
     m[3] = 2 * m[5]
