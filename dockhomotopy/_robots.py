@@ -8,6 +8,27 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
 
+@jax.custom_jvp
+def _cos_sin(angles: Float[Array, " k"]) -> tuple[Float[Array, " k"], Float[Array, " k"]]:
+    # cos θ and sin θ, each evaluated once per angle. Left to itself, XLA's CPU backend
+    # fuses them into every kernel that builds a tangent of the kinematics and evaluates
+    # them again for each element there (9 directions x 6 columns per lane for Example 1's
+    # Jacobian): that made the Jacobian 2x slower. Its output of a matrix product (here by
+    # the identity, which XLA keeps as a product) is a buffer the later kernels read
+    # instead, and the derivative below reuses the two values rather than calling sin and
+    # cos afresh as jnp.cos's own rule would.
+    cos_sin = jnp.stack([jnp.cos(angles), jnp.sin(angles)])
+    cos_sin = jnp.eye(2, dtype=cos_sin.dtype) @ cos_sin
+    return cos_sin[0], cos_sin[1]
+
+
+@_cos_sin.defjvp
+def _cos_sin_jvp(primals, tangents):
+    (angles,), (dangles,) = primals, tangents
+    cos, sin = _cos_sin(angles)
+    return (cos, sin), (-sin * dangles, cos * dangles)
+
+
 class AbstractRobot(eqx.Module):
     """A robot described by its forward kinematics r = f(q) (eq. 3).
 
@@ -114,8 +135,9 @@ class PlanarManipulator(AbstractRobot):
         """
         lengths = self.link_lengths(args)
         angles = q[2:]
-        x = q[0] + jnp.sum(lengths * jnp.cos(angles))
-        y = q[1] + jnp.sum(lengths * jnp.sin(angles))
+        cos, sin = _cos_sin(angles)
+        x = q[0] + jnp.sum(lengths * cos)
+        y = q[1] + jnp.sum(lengths * sin)
         return jnp.stack([x, y, angles[-1]])
 
     def jacobian(self, q: Float[Array, " n"], args: PyTree) -> Float[Array, "3 n"]:
@@ -127,10 +149,11 @@ class PlanarManipulator(AbstractRobot):
         k = self.num_links
         dtype = jnp.result_type(q, lengths)
         base = jnp.eye(3, 2, dtype=dtype)
+        cos, sin = _cos_sin(angles)
         links = jnp.stack(
             [
-                -lengths * jnp.sin(angles),
-                lengths * jnp.cos(angles),
+                -lengths * sin,
+                lengths * cos,
                 jnp.zeros((k,), dtype).at[-1].set(1.0),
             ]
         )

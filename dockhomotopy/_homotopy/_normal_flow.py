@@ -435,6 +435,8 @@ class NormalFlow(eqx.Module):
             rec_count=rec_count,
             corrector=_idle_corrector(y, yp),
         )
+        if self.restarts == 0:  # static: no restart can happen
+            return new
         return jax.lax.cond(restart, lambda: self._restart(new), lambda: new)
 
     def _restart(self, state: NormalFlowState) -> NormalFlowState:

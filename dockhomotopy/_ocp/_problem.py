@@ -63,6 +63,17 @@ def _check_indices(name: str, indices, num_outputs: int, what: str) -> tuple[int
     return indices
 
 
+def _rows(x: Array, indices: tuple[int, ...]) -> Array:
+    # x[indices] for static indices, by slicing: an integer-array index becomes a gather,
+    # which XLA's CPU backend fuses with its neighbours into slow scalar loops (measured:
+    # the gather in ∇F's tangents alone took a third of a tracker step for Example 1).
+    if not indices:
+        return x[:0]
+    if indices == tuple(range(indices[0], indices[-1] + 1)):
+        return x[indices[0] : indices[-1] + 1]
+    return jnp.stack([x[i] for i in indices])
+
+
 class DockingProblem(eqx.Module):
     """The paper's docking problem as a residual F(w) whose roots are the extremals.
 
@@ -299,14 +310,12 @@ class DockingProblem(eqx.Module):
 
     def pose_conditions(self, q_f, t_f, args) -> Float[Array, " m"]:
         """F(q_f, t_f) = f(q_f) − r_t(t_f) on `match` (eq. 15a)."""
-        idx = jnp.array(self.match)
-        return (self.robot.forward(q_f, args) - self.target(t_f, args))[idx]
+        return _rows(self.robot.forward(q_f, args) - self.target(t_f, args), self.match)
 
     def velocity_conditions(self, q_f, qdot_f, t_f, args) -> Float[Array, " mv"]:
         """G(q_f, q̇_f, t_f) = J(q_f) q̇_f − ṙ_t(t_f) on `match_velocity` (eq. 15b)."""
-        idx = jnp.array(self.match_velocity, dtype=int)
         _, rdot = jax.jvp(lambda q: self.robot.forward(q, args), (q_f,), (qdot_f,))
-        return (rdot - self.target.velocity(t_f, args))[idx]
+        return _rows(rdot - self.target.velocity(t_f, args), self.match_velocity)
 
     def _flow_with_derivatives(self, qdot0, t_f, args):
         # One forward-mode pass gives the flow map and its n + 1 directional derivatives.
@@ -324,11 +333,9 @@ class DockingProblem(eqx.Module):
         # u_j (eq. 11) and, for Problem 2, v_j (eq. 19) as rows, in (q_f, t_f) coordinates.
         n = self.num_coordinates
         # ∇F = [J(q_f), −ṙ_t(t_f)] on the matched rows (the robot may give J in closed form).
-        idx = jnp.array(self.match)
-        u = jnp.concatenate(
-            [self.robot.jacobian(end.q_f, args), -self.target.velocity(end.t_f, args)[:, None]],
-            axis=1,
-        )[idx]
+        jac = self.robot.jacobian(end.q_f, args)
+        u = jnp.concatenate([jac, -self.target.velocity(end.t_f, args)[:, None]], axis=1)
+        u = _rows(u, self.match)
         if not self.match_velocity:
             return u, jnp.zeros((0, n + 1), u.dtype)
         a, b = dp1[:, :n], dp1[:, n]
@@ -383,14 +390,21 @@ class DockingProblem(eqx.Module):
         """
         qdot0, d, e, t_f = self.split(w)
         n = self.num_coordinates
+        # Σ dⱼ uⱼ as the pull-back of d through F(q_f, t_f) (a VJP): under the tracker's
+        # forward-mode Jacobian that differentiates to n + 1 numbers per direction, where
+        # u itself (m x (n + 1)) would take m times as many (measured: the Jacobian of
+        # Example 1's residual 1.3 -> ... us per lane).
+        x_f_of = lambda end: jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))])
         if self.match_velocity:
             end, dp1, dp2 = self._flow_with_derivatives(qdot0, t_f, args)
-            u, v = self._gradients(end, dp1, dp2, args)
+            _, v = self._gradients(end, dp1, dp2, args)
+            combination = v.T @ e
         else:
             end = self.flow(qdot0, t_f, args)
-            u, v = self._gradients(end, None, None, args)
+            combination = 0.0
+        _, pull_back = jax.vjp(lambda x: self.pose_conditions(x[:n], x[n], args), x_f_of(end))
+        combination = combination + pull_back(d)[0]
         momentum, hamiltonian_term = self.euler_lagrange.endpoint_terms(end.q_f, end.qdot_f, args)
-        combination = u.T @ d + v.T @ e
         parts = [
             momentum - combination[:n],
             self.pose_conditions(end.q_f, t_f, args),
