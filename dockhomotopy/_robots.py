@@ -7,19 +7,16 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
+from ._xla import materialise
+
 
 @jax.custom_jvp
 def _cos_sin(angles: Float[Array, " k"]) -> tuple[Float[Array, " k"], Float[Array, " k"]]:
-    # cos θ and sin θ, each evaluated once per angle. Left to itself, XLA's CPU backend
-    # fuses them into every kernel that builds a tangent of the kinematics and evaluates
-    # them again for each element there (9 directions x 6 columns per lane for Example 1's
-    # Jacobian): that made the Jacobian 2x slower. Its output of a matrix product (here by
-    # the identity, which XLA keeps as a product) is a buffer the later kernels read
-    # instead, and the derivative below reuses the two values rather than calling sin and
-    # cos afresh as jnp.cos's own rule would.
-    cos_sin = jnp.stack([jnp.cos(angles), jnp.sin(angles)])
-    cos_sin = jnp.eye(2, dtype=cos_sin.dtype) @ cos_sin
-    return cos_sin[0], cos_sin[1]
+    # cos θ and sin θ, each evaluated once per angle (`materialise`): otherwise XLA's CPU
+    # backend evaluates them again for every element of the kernels that build the
+    # kinematics' tangents (9 directions x 6 columns per lane in Example 1's Jacobian).
+    # The derivative reuses the two values instead of calling sin and cos afresh.
+    return materialise(jnp.cos(angles), jnp.sin(angles))
 
 
 @_cos_sin.defjvp

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from .._xla import materialise
 from ._endgame import land_on_one
 from ._interpolation import hermite
 from ._linalg import METHODS, newton_and_tangent
@@ -287,6 +288,7 @@ class NormalFlow(eqx.Module):
             RESULTS.where(singular, RESULTS.singular_jacobian, RESULTS.corrector_failed),
         )
         converged = ~failed & (dz <= rtol * jnp.linalg.norm(z_new) + atol)
+        failed, converged = materialise(failed, converged)
         first, second = c.k == 0, c.k == 1
         return _Corrector(
             z0=c.z0,
@@ -331,7 +333,9 @@ class NormalFlow(eqx.Module):
         One Jacobian per call, whatever the phase, keeps the lanes of a vectorised batch
         in step: none waits while another finishes a longer corrector.
         """
-        fresh = state.corrector.k == 0
+        # The flags that pick between old and new values of many fields are materialised
+        # (`dockhomotopy._xla`): XLA's CPU backend would evaluate them once per element.
+        (fresh,) = materialise(state.corrector.k == 0)
         linear = state.y + state.h * state.yp
         cubic, _ = hermite(
             state.s - state.hold,
@@ -350,6 +354,7 @@ class NormalFlow(eqx.Module):
         )
         c = self._iterate(homotopy, a, args, state, c)
         ended = c.converged | c.failed | (c.k >= self.max_corrector_iters)
+        (ended,) = materialise(ended)
         decided = self._decide(a, state, c)
         going = eqx.tree_at(lambda st: (st.corrector, st.num_jac), state, (c, state.num_jac + 1))
         return jax.tree_util.tree_map(lambda new, old: jnp.where(ended, new, old), decided, going)
@@ -361,6 +366,7 @@ class NormalFlow(eqx.Module):
         cos_turn = jnp.dot(c.t, state.yp)
         turn_ok = cos_turn >= math.cos(self.max_turn)
         accept = c.converged & turn_ok
+        (accept,) = materialise(accept)
 
         # Accepted: advance along the curve.
         z, t = c.z, c.t
@@ -373,6 +379,7 @@ class NormalFlow(eqx.Module):
         bound = self.max_norm * (1 + jnp.linalg.norm(a))
         diverged = accept & ~crossed & (jnp.linalg.norm(z[1:]) > bound)
         restart = lost & (state.restarts_left > 0)
+        crossed, lost, diverged, restart = materialise(crossed, lost, diverged, restart)
 
         # Rejected: halve the step; below hmin the path has failed.
         h_half = 0.5 * state.h

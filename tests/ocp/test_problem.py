@@ -61,6 +61,29 @@ def test_problem1_closed_form(ex1):
     np.testing.assert_allclose(problem.cost(W1, args), jnp.dot(v, v) * t_f, rtol=1e-13)
 
 
+def test_problem1_closed_form_on_non_adjacent_rows():
+    # match = (x, ψ): the pose rows are picked by static slicing, not a gather.
+    problem = DockingProblem(PlanarManipulator(3), LinearTarget(), kind=1, match=(0, 2))
+    args = example1_args(45.0)
+    w = jnp.concatenate([W1[:5], W1[5:6], W1[7:8], W1[8:]])
+    v, d, t_f = w[:5], w[5:7], w[7]
+    q_f = v * t_f
+    robot, target = problem.robot, problem.target
+    rows = jnp.array([0, 2])
+    jac = robot.jacobian(q_f, args)[rows]
+    rdot = target.velocity(t_f, args)[rows]
+    expected = jnp.concatenate(
+        [
+            2 * v - jac.T @ d,
+            (robot.forward(q_f, args) - target(t_f, args))[rows],
+            jnp.array([-jnp.dot(v, v) + rdot @ d]),
+        ]
+    )
+    np.testing.assert_allclose(problem.residual(w, args), expected, rtol=1e-12, atol=1e-12)
+    fd = central_difference_jacobian(lambda w: problem.residual(w, args), w)
+    np.testing.assert_allclose(jax.jacfwd(problem.residual)(w, args), fd, rtol=1e-7, atol=1e-7)
+
+
 def test_problem1_jacobian_matches_finite_differences(ex1):
     problem, args, residual, jac = ex1
     fd = central_difference_jacobian(lambda w: residual(w, args), W1)
