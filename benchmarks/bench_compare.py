@@ -18,6 +18,9 @@ alternatives:
   optimistix Newton.
 
 Every end point is verified by a fresh evaluation of the JAX residual (‖F‖ ≤ 1e-10, t_f > 0).
+Each time is the best of `--repeats` (3) runs, scipy's multistarts included (the weighted
+scipy row and CasADi run once: they are slow), so that a slow moment of a shared machine
+does not decide a ratio.
 `--only` takes problem names and/or method names (dockhomotopy, scipy-hybr, scipy-lm,
 optimistix-newton, optimistix-lm, casadi-ipopt). Writes results/compare.json
 (results/compare_quick.json with --quick) and prints Markdown tables.
@@ -123,12 +126,17 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
                 label=f"dockhomotopy-cores ({len(jax.devices())} devices)",
             ),
         ),
-        ("scipy-hybr", lambda: scipy_root(problem1_residual, a, anchors, "hybr")),
+        (
+            "scipy-hybr",
+            lambda: scipy_root(problem1_residual, a, anchors, "hybr", repeats=repeats),
+        ),
         (
             "scipy-hybr-cores",
-            lambda: scipy_root_processes(problem1_residual, a, anchors, "hybr", len(jax.devices())),
+            lambda: scipy_root_processes(
+                problem1_residual, a, anchors, "hybr", len(jax.devices()), repeats=repeats
+            ),
         ),
-        ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm")),
+        ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm", repeats=repeats)),
         (
             "optimistix-newton",
             lambda: optimistix_solve(problem, args, anchors, "newton", repeats=repeats),
@@ -181,7 +189,10 @@ def run_example3(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
     anchors = anchors_for(problem, num)
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=repeats)),
-        ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr")),
+        (
+            "scipy-hybr",
+            lambda: scipy_root(problem2_residual, a, anchors, "hybr", repeats=repeats),
+        ),
         (
             "optimistix-newton",
             lambda: optimistix_solve(problem, args, anchors, "newton", repeats=repeats),
@@ -206,7 +217,11 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test")
     parser.add_argument("--only", default="", help="comma-separated problem/method names")
     parser.add_argument(
-        "--repeats", type=int, default=1, help="warm calls of each JAX method (best is kept)"
+        "--repeats",
+        type=int,
+        default=3,
+        help="timed runs of each method, scipy's included (the best is kept); the weighted "
+        "scipy row runs once (it is slow)",
     )
     parser.add_argument("--results-dir", default=None, help="where to write the JSON")
     parser.add_argument(
