@@ -5,9 +5,10 @@ Once a step has carried the curve across alpha = 1, the bracketing points (s0, y
 arc length where alpha = 1; the interpolated point is corrected back onto the curve by
 normal-flow Newton steps (well conditioned, since the homotopy's Jacobian keeps full rank
 along the curve even where dF/dw is nearly singular) and replaces the bracket end on its
-side of alpha = 1. A few such chord iterations shrink the bracket; then w is polished by
-Newton's method on F(w) = rho(1, w) with alpha held at exactly 1, and the answer is verified
-by a fresh evaluation of the residual.
+side of alpha = 1. Up to `chord_iters` such chord iterations shrink the bracket (none with
+the tracker's default: Newton from the interpolated point landed the same roots); then w is
+polished by Newton's method on F(w) = rho(1, w) with alpha held at exactly 1, and the answer
+is verified by a fresh evaluation of the residual.
 """
 
 from __future__ import annotations

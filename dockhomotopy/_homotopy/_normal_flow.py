@@ -139,10 +139,11 @@ class NormalFlow(eqx.Module):
     - `endgame_iters`: Newton iterations allowed at alpha = 1.
     - `endgame_chords`: at most this many chord iterations on the curve (each two
         normal-flow corrections) shrink the bracket around alpha = 1 before the Newton
-        polish; they stop early once alpha is within `answer_atol` of 1. Under `vmap` every
-        lane pays for the most any lane takes: one chord (the default) landed the same
-        paths as three on Examples 1-3 (256-1024 anchors each) at 55% of the end game's
-        time for Example 1.
+        polish; they stop early once alpha is within `answer_atol` of 1. With 0 (the
+        default) Newton starts from the Hermite interpolant's point at alpha = 1. Under
+        `vmap` every lane pays for the most any lane takes: 0, 1 and 3 landed the same
+        paths on the same roots on Examples 1-3 and the weighted problems (256-1024
+        anchors each), and 0 made a whole Example 1 run about 14% faster than 1.
     """
 
     rtol: float = 1e-4
@@ -168,7 +169,7 @@ class NormalFlow(eqx.Module):
     record: int = 0
     linear_solver: str = eqx.field(static=True, default="auto")
     endgame_iters: int = 8
-    endgame_chords: int = 1
+    endgame_chords: int = 0
 
     def __check_init__(self):
         positive = dict(

@@ -26,6 +26,17 @@ def test_brown_5_matches_hompack90(linear_solver):
     assert int(r.num_jac) <= 2 * 19
 
 
+@pytest.mark.parametrize("chords", [0, 1, 3])
+def test_end_game_with_and_without_chord_iterations(chords):
+    # Newton from the interpolated point at alpha = 1 (0, the default) or after shrinking
+    # the bracket on the curve first: the same verified root and arc length.
+    opts = dh.NormalFlow(rtol=5e-5, atol=5e-5, endgame_chords=chords)
+    r = dh.track(brown, jnp.zeros(5), options=opts)
+    assert bool(r.success) and float(r.residual) <= 1e-10
+    np.testing.assert_allclose(np.asarray(r.w), np.ones(5), atol=1e-10)
+    assert abs(float(r.arclength) - 2.676) <= 0.005 * 2.676
+
+
 def test_brown_50_within_twice_hompack90():
     r = dh.track(brown, jnp.zeros(50), options=HOMPACK)
     assert bool(r.success)
