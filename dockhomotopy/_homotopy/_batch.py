@@ -107,11 +107,18 @@ def run_pool(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackRe
     return finish(solver, homotopy, anchors, args, states)
 
 
+@eqx.filter_jit
+def _advance_tier(solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below):
+    # One tier of `run_tiers`: `advance`, and which lanes have ended (for the next tier).
+    states = advance(
+        solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below
+    )
+    return states, jax.vmap(solver.terminate)(states)
+
+
 _start_jit = eqx.filter_jit(start)
-_advance_jit = eqx.filter_jit(advance)
 _finish_jit = eqx.filter_jit(finish)
 _run_pool_jit = eqx.filter_jit(run_pool)
-_ended_jit = eqx.filter_jit(lambda solver, states: jax.vmap(solver.terminate)(states))
 
 # Each tier of the pool is this many times narrower than the one before.
 _TIER_RATIO = 8
@@ -126,7 +133,7 @@ def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackR
     width = min(width, num)
     while True:
         narrower = width // _TIER_RATIO if width >= 2 * _TIER_RATIO else 0
-        states = _advance_jit(
+        states, ended = _advance_tier(
             solver,
             homotopy,
             anchors,
@@ -138,7 +145,7 @@ def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackR
             chunk,
             narrower,
         )
-        ended = np.asarray(_ended_jit(solver, states))
+        ended = np.asarray(ended)
         running = np.flatnonzero(~ended)
         if running.size == 0:
             break
