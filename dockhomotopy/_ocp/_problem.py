@@ -65,8 +65,8 @@ def _check_indices(name: str, indices, num_outputs: int, what: str) -> tuple[int
 
 def _rows(x: Array, indices: tuple[int, ...]) -> Array:
     # x[indices] for static indices, by slicing: an integer-array index becomes a gather,
-    # which XLA's CPU backend fuses with its neighbours into slow scalar loops (measured:
-    # the gather in ∇F's tangents alone took a third of a tracker step for Example 1).
+    # which XLA's CPU backend fused with its neighbours into the slowest kernel of the
+    # Jacobian of Example 1's residual.
     if not indices:
         return x[:0]
     if indices == tuple(range(indices[0], indices[-1] + 1)):
@@ -393,8 +393,7 @@ class DockingProblem(eqx.Module):
         # Σ dⱼ uⱼ as the pull-back of d through F(q_f, t_f) (a VJP): under the tracker's
         # forward-mode Jacobian that differentiates to n + 1 numbers per direction, where
         # u itself (m x (n + 1)) would take m times as many (measured: the Jacobian of
-        # Example 1's residual 1.3 -> ... us per lane).
-        x_f_of = lambda end: jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))])
+        # Example 1's residual went from 1.3 to 1.0 us per lane on one core).
         if self.match_velocity:
             end, dp1, dp2 = self._flow_with_derivatives(qdot0, t_f, args)
             _, v = self._gradients(end, dp1, dp2, args)
@@ -402,7 +401,8 @@ class DockingProblem(eqx.Module):
         else:
             end = self.flow(qdot0, t_f, args)
             combination = 0.0
-        _, pull_back = jax.vjp(lambda x: self.pose_conditions(x[:n], x[n], args), x_f_of(end))
+        x_f = jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))])
+        _, pull_back = jax.vjp(lambda x: self.pose_conditions(x[:n], x[n], args), x_f)
         combination = combination + pull_back(d)[0]
         momentum, hamiltonian_term = self.euler_lagrange.endpoint_terms(end.q_f, end.qdot_f, args)
         parts = [
