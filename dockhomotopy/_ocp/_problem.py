@@ -331,13 +331,16 @@ class DockingProblem(eqx.Module):
 
     def _gradients(self, end: Endpoint, dp1, dp2, args):
         # u_j (eq. 11) and, for Problem 2, v_j (eq. 19) as rows, in (q_f, t_f) coordinates.
-        n = self.num_coordinates
         # ∇F = [J(q_f), −ṙ_t(t_f)] on the matched rows (the robot may give J in closed form).
         jac = self.robot.jacobian(end.q_f, args)
         u = jnp.concatenate([jac, -self.target.velocity(end.t_f, args)[:, None]], axis=1)
-        u = _rows(u, self.match)
+        return _rows(u, self.match), self._velocity_gradients(end, dp1, dp2, args)
+
+    def _velocity_gradients(self, end: Endpoint, dp1, dp2, args):
+        # v_j = ∇H_j (eq. 19) as rows, in (q_f, t_f) coordinates; none for Problem 1.
+        n = self.num_coordinates
         if not self.match_velocity:
-            return u, jnp.zeros((0, n + 1), u.dtype)
+            return jnp.zeros((0, n + 1), end.q_f.dtype)
         a, b = dp1[:, :n], dp1[:, n]
         c, cdot = dp2[:, :n], dp2[:, n]
         # ∂p/∂q_f = C A⁻¹ and ∂p/∂t_f = ċ − (∂p/∂q_f) b: the implicit relation of eq. 17.
@@ -351,8 +354,7 @@ class DockingProblem(eqx.Module):
             p = end.qdot_f + dp_dq @ dq + dp_dt * dt
             return self.velocity_conditions(x_[:n], p, x_[n], args)
 
-        v = jax.jacfwd(h)(jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))]))
-        return u, v
+        return jax.jacfwd(h)(jnp.concatenate([end.q_f, jnp.reshape(end.t_f, (1,))]))
 
     def constraint_gradients(
         self, qdot0: Float[Array, " n"], t_f: Scalar, args: PyTree
@@ -396,8 +398,7 @@ class DockingProblem(eqx.Module):
         # Example 1's residual went from 1.3 to 1.0 us per lane on one core).
         if self.match_velocity:
             end, dp1, dp2 = self._flow_with_derivatives(qdot0, t_f, args)
-            _, v = self._gradients(end, dp1, dp2, args)
-            combination = v.T @ e
+            combination = self._velocity_gradients(end, dp1, dp2, args).T @ e
         else:
             end = self.flow(qdot0, t_f, args)
             combination = 0.0
