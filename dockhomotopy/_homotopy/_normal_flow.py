@@ -98,6 +98,9 @@ class NormalFlowState(eqx.Module):
     corrector: _Corrector
 
 
+CORRECTOR_TESTS = ("estimate", "step")
+
+
 def _ratio(num, den):
     return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
 
@@ -105,13 +108,25 @@ def _ratio(num, den):
 class NormalFlow(eqx.Module):
     """Normal-flow tracking of the zero curve of a homotopy map, HOMPACK90's FIXPNF.
 
-    All options are fields; the defaults follow HOMPACK's (its SSPAR defaults for the step
-    size control).
+    All options are fields. Of the step-size defaults, `h0`, `rideal`, `bmin`, `bmax` and `p`
+    are HOMPACK90 FIXPNF's (its SSPAR); `lideal` and `dideal` are tighter (0.1 and 0.01
+    against its 0.5 and 0.5: with those, Example 3's 1024 anchors ended 8 paths with
+    `endgame_failed`, against 1), `hmin` is larger and `hmax` is relative to the point's size.
 
     **Arguments:**
 
-    - `rtol`, `atol`: curve-tracking tolerances (HOMPACK's ARCRE, ARCAE): a corrector has
-        converged when its Newton step is at most `rtol * ||z|| + atol`.
+    - `rtol`, `atol`: curve-tracking tolerances (HOMPACK's ARCRE, ARCAE) on the corrector's
+        point z, in the form `rtol * ||z|| + atol`; `corrector_test` says what they bound.
+    - `corrector_test`: when a corrector has converged. "step" (HOMPACK's test): its last
+        Newton step is within the tolerance, so the point the step started from already
+        was. "estimate" (the default): also when the error left in the new point, estimated
+        from the contraction theta = ||dz_k|| / ||dz_{k-1}|| of the last two steps as
+        theta / (1 - theta) * ||dz_k||, is within the tolerance; this saves the iteration
+        that only confirms convergence. Both accept the new point. Measured (1024 anchors
+        each): Example 1 took 31.1 Jacobians per path instead of 35.4 and landed every path
+        on the same root as "step"; the weighted problem (kind 1, 256 anchors) 29.5 instead
+        of 33.3, same roots; Example 3 (Problem 2, where most curves diverge) verified 38
+        paths instead of 42.
     - `answer_rtol`, `answer_atol`: end-game tolerances (ANSRE, ANSAE) on the last Newton step
         at alpha = 1.
     - `residual_tol`: largest ||F(w)||_2 at the answer for `success`.
@@ -168,6 +183,7 @@ class NormalFlow(eqx.Module):
     restarts: int = 0
     record: int = 0
     linear_solver: str = eqx.field(static=True, default="auto")
+    corrector_test: str = eqx.field(static=True, default="estimate")
     endgame_iters: int = 8
     endgame_chords: int = 0
 
@@ -207,6 +223,11 @@ class NormalFlow(eqx.Module):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):
                 raise ValueError(f"NormalFlow: `{name}` must be an integer >= 0, got {value!r}")
+        if self.corrector_test not in CORRECTOR_TESTS:
+            raise ValueError(
+                f"NormalFlow: `corrector_test` must be one of {CORRECTOR_TESTS}, got "
+                f"{self.corrector_test!r}"
+            )
         if self.linear_solver not in METHODS:
             raise ValueError(
                 f"NormalFlow: `linear_solver` must be one of {METHODS}, got {self.linear_solver!r}"
@@ -288,7 +309,15 @@ class NormalFlow(eqx.Module):
             RESULTS.nonfinite,
             RESULTS.where(singular, RESULTS.singular_jacobian, RESULTS.corrector_failed),
         )
-        converged = ~failed & (dz <= rtol * jnp.linalg.norm(z_new) + atol)
+        tol = rtol * jnp.linalg.norm(z_new) + atol
+        small = dz <= tol
+        if self.corrector_test == "estimate":
+            # theta < 1 unless `growing`; on the first iteration there is no theta yet.
+            theta = jnp.where(c.k >= 1, dz / c.dz_prev, 1.0)
+            contracting = theta < 1
+            left = theta / (1 - jnp.where(contracting, theta, 0.0)) * dz
+            small = small | (contracting & (left <= tol))
+        converged = ~failed & small
         failed, converged = materialise(failed, converged)
         first, second = c.k == 0, c.k == 1
         return _Corrector(

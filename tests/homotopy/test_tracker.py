@@ -37,6 +37,26 @@ def test_end_game_with_and_without_chord_iterations(chords):
     assert abs(float(r.arclength) - 2.676) <= 0.005 * 2.676
 
 
+@pytest.mark.parametrize("n", [5, 50])
+def test_estimated_convergence_saves_the_confirming_iteration(n):
+    # HOMPACK's test ("step") and the error estimate (the default) track the same curve to
+    # the same root; the estimate stops a corrector an iteration earlier where the
+    # contraction shows that the new point is already within the tolerance.
+    runs = {
+        test: dh.track(
+            brown, jnp.zeros(n), options=dh.NormalFlow(rtol=5e-5, atol=5e-5, corrector_test=test)
+        )
+        for test in ("step", "estimate")
+    }
+    for r in runs.values():
+        assert bool(r.success) and float(r.residual) <= 1e-10
+        np.testing.assert_allclose(np.asarray(r.w), np.ones(n), atol=1e-9)
+    step, estimate = runs["step"], runs["estimate"]
+    assert int(estimate.num_steps) == int(step.num_steps)
+    assert abs(float(estimate.arclength) - float(step.arclength)) <= 1e-4 * float(step.arclength)
+    assert int(estimate.num_jac) < int(step.num_jac)
+
+
 def test_brown_50_within_twice_hompack90():
     r = dh.track(brown, jnp.zeros(50), options=HOMPACK)
     assert bool(r.success)
@@ -234,6 +254,7 @@ class TestValidation:
             dict(linear_solver="svd"),
             dict(max_turn=4.0),
             dict(record=-1),
+            dict(corrector_test="residual"),
         ],
     )
     def test_nonsensical_options(self, kwargs):
