@@ -33,16 +33,14 @@ from ._results import RESULTS, Curve, TrackResult
 
 
 class _Corrector(eqx.Module):
-    """The corrector of the step attempt in progress (k = 0: none in progress)."""
+    """The corrector of the step attempt in progress (k = 0: none in progress). Only what
+    the next iteration needs is carried: under `vmap` every field is selected between old
+    and new values three times per iteration."""
 
     z0: Float[Array, " n1"]
     z: Float[Array, " n1"]
-    t: Float[Array, " n1"]
     z1: Float[Array, " n1"]
     k: Int[Array, ""]
-    converged: Bool[Array, ""]
-    failed: Bool[Array, ""]
-    failure: RESULTS
     dz_prev: Float[Array, ""]
     dz0: Float[Array, ""]
     dz1: Float[Array, ""]
@@ -50,23 +48,28 @@ class _Corrector(eqx.Module):
     r1: Float[Array, ""]
 
 
-def _idle_corrector(y: Float[Array, " n1"], yp: Float[Array, " n1"]) -> _Corrector:
+def _idle_corrector(y: Float[Array, " n1"]) -> _Corrector:
     zero = jnp.zeros((), y.dtype)
     return _Corrector(
         z0=y,
         z=y,
-        t=yp,
         z1=y,
         k=jnp.zeros((), jnp.int32),
-        converged=jnp.array(False),
-        failed=jnp.array(False),
-        failure=RESULTS.corrector_failed,
         dz_prev=jnp.asarray(jnp.inf, y.dtype),
         dz0=zero,
         dz1=zero,
         r0=zero,
         r1=zero,
     )
+
+
+class _Outcome(eqx.Module):
+    """What one corrector iteration found, for deciding the attempt in the same step."""
+
+    tangent: Float[Array, " n1"]
+    converged: Bool[Array, ""]
+    failed: Bool[Array, ""]
+    failure: RESULTS
 
 
 class NormalFlowState(eqx.Module):
@@ -86,9 +89,7 @@ class NormalFlowState(eqx.Module):
     done: Bool[Array, ""]
     crossed: Bool[Array, ""]
     result: RESULTS
-    restarts_left: Int[Array, ""]
     restarts: Int[Array, ""]
-    num_iter: Int[Array, ""]
     num_steps: Int[Array, ""]
     num_rejected: Int[Array, ""]
     num_jac: Int[Array, ""]
@@ -273,23 +274,21 @@ class NormalFlow(eqx.Module):
             done=~finite | singular,
             crossed=jnp.array(False),
             result=result,
-            restarts_left=jnp.asarray(self.restarts, jnp.int32),
             restarts=izero,
-            num_iter=izero,
             num_steps=izero,
             num_rejected=izero,
             num_jac=jnp.ones((), jnp.int32),
             rec_s=rec_s,
             rec_y=rec_y,
             rec_count=jnp.asarray(min(self.record, 1), jnp.int32),
-            corrector=_idle_corrector(y, yp),
+            corrector=_idle_corrector(y),
         )
 
     def terminate(self, state: NormalFlowState) -> Bool[Array, ""]:
         """True once the path has ended or spent its step budget."""
-        return state.done | (state.num_iter >= self.max_steps)
+        return state.done | (state.num_steps + state.num_rejected >= self.max_steps)
 
-    def _iterate(self, homotopy, a, args, state, c: _Corrector) -> _Corrector:
+    def _iterate(self, homotopy, a, args, state, c: _Corrector) -> tuple[_Corrector, _Outcome]:
         # One minimum-norm Newton iteration of the corrector, from c.z.
         dtype = c.z.dtype
         rtol = state.tol_scale * self.rtol * 10.0 ** (-state.restarts.astype(dtype))
@@ -320,21 +319,18 @@ class NormalFlow(eqx.Module):
         converged = ~failed & small
         failed, converged = materialise(failed, converged)
         first, second = c.k == 0, c.k == 1
-        return _Corrector(
+        corrector = _Corrector(
             z0=c.z0,
             z=jnp.where(failed, c.z, z_new),
-            t=jnp.where(failed, c.t, nt.tangent),
             z1=jnp.where(first, z_new, c.z1),
             k=c.k + 1,
-            converged=converged,
-            failed=failed,
-            failure=failure,
             dz_prev=dz,
             dz0=jnp.where(first, dz, c.dz0),
             dz1=jnp.where(second, dz, c.dz1),
             r0=jnp.where(first, rn, c.r0),
             r1=jnp.where(second, rn, c.r1),
         )
+        return corrector, _Outcome(nt.tangent, converged, failed, failure)
 
     def _next_step_size(self, state, c, z0):
         h = state.h
@@ -379,27 +375,30 @@ class NormalFlow(eqx.Module):
         predicted = jnp.where(state.first, linear, cubic)
         c = jax.tree_util.tree_map(
             lambda new, old: jnp.where(fresh, new, old),
-            _idle_corrector(predicted, state.yp),
+            _idle_corrector(predicted),
             state.corrector,
         )
-        c = self._iterate(homotopy, a, args, state, c)
-        ended = c.converged | c.failed | (c.k >= self.max_corrector_iters)
+        c, outcome = self._iterate(homotopy, a, args, state, c)
+        ended = outcome.converged | outcome.failed | (c.k >= self.max_corrector_iters)
         (ended,) = materialise(ended)
-        decided = self._decide(a, state, c)
+        decided = self._decide(a, state, c, outcome)
         going = eqx.tree_at(lambda st: (st.corrector, st.num_jac), state, (c, state.num_jac + 1))
         return jax.tree_util.tree_map(lambda new, old: jnp.where(ended, new, old), decided, going)
 
-    def _decide(self, a, state: NormalFlowState, c: _Corrector) -> NormalFlowState:
-        # The end of a step attempt whose corrector has ended.
+    def _decide(
+        self, a, state: NormalFlowState, c: _Corrector, outcome: _Outcome
+    ) -> NormalFlowState:
+        # The end of a step attempt whose corrector has ended. An accepted point's tangent
+        # is the one of this (converged, so not failed) iteration.
         z0 = c.z0
 
-        cos_turn = jnp.dot(c.t, state.yp)
+        cos_turn = jnp.dot(outcome.tangent, state.yp)
         turn_ok = cos_turn >= math.cos(self.max_turn)
-        accept = c.converged & turn_ok
+        accept = outcome.converged & turn_ok
         (accept,) = materialise(accept)
 
         # Accepted: advance along the curve.
-        z, t = c.z, c.t
+        z, t = c.z, outcome.tangent
         hold = jnp.linalg.norm(z - state.y)
         s_new = state.s + hold
         h_next = self._next_step_size(state, c, z0)
@@ -408,13 +407,13 @@ class NormalFlow(eqx.Module):
         lost = accept & (lam < 0)
         bound = self.max_norm * (1 + jnp.linalg.norm(a))
         diverged = accept & ~crossed & (jnp.linalg.norm(z[1:]) > bound)
-        restart = lost & (state.restarts_left > 0)
+        restart = lost & (state.restarts < self.restarts)
         crossed, lost, diverged, restart = materialise(crossed, lost, diverged, restart)
 
         # Rejected: halve the step; below hmin the path has failed.
         h_half = 0.5 * state.h
         exhausted = ~accept & (h_half < self.hmin)
-        failure = RESULTS.where(c.failed, c.failure, RESULTS.corrector_failed)
+        failure = RESULTS.where(outcome.failed, outcome.failure, RESULTS.corrector_failed)
 
         y = jnp.where(accept, z, state.y)
         yp = jnp.where(accept, t, state.yp)
@@ -461,16 +460,14 @@ class NormalFlow(eqx.Module):
             done=done,
             crossed=crossed,
             result=result,
-            restarts_left=state.restarts_left - restart.astype(jnp.int32),
             restarts=state.restarts + restart.astype(jnp.int32),
-            num_iter=state.num_iter + 1,
             num_steps=state.num_steps + accept.astype(jnp.int32),
             num_rejected=state.num_rejected + (~accept).astype(jnp.int32),
             num_jac=state.num_jac + 1,
             rec_s=rec_s,
             rec_y=rec_y,
             rec_count=rec_count,
-            corrector=_idle_corrector(y, yp),
+            corrector=_idle_corrector(y),
         )
         if self.restarts == 0:  # static: no restart can happen
             return new
