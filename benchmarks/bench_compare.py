@@ -18,6 +18,13 @@ alternatives:
   optimistix Newton.
 
 Every end point is verified by a fresh evaluation of the JAX residual (‖F‖ ≤ 1e-10, t_f > 0).
+The one-core methods (every method but the `-cores` ones) run in a child process pinned to
+one CPU (`os.sched_setaffinity`, Linux), so that "one core" means one core: unpinned, XLA's
+CPU runtime spreads a single device's kernels over the thread pool of every core, which made
+dockhomotopy's one-device run about 25% slower on this 2-core machine, not faster (scipy's
+Python loop took the same time either way). Example 1 also reports that unpinned run
+(`dockhomotopy-1-device-unpinned`, in the parent process). `--no-pin` runs everything in one
+process, as before.
 Each time is the best of `--repeats` (3) runs, scipy's multistarts included (the weighted
 scipy row and CasADi run once: they are slow), so that a slow moment of a shared machine
 does not decide a ratio.
@@ -30,7 +37,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import pickle
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -77,6 +87,8 @@ except ImportError:  # run as a script
     )
 
 PROBLEMS = ("example1", "weighted", "example3")
+# Methods that use every core; all others are one-core methods (see the module docstring).
+ALL_CORES = ("dockhomotopy-cores", "scipy-hybr-cores", "dockhomotopy-1-device-unpinned")
 METHODS = (
     "dockhomotopy",
     "dockhomotopy-cores",
@@ -86,6 +98,7 @@ METHODS = (
     "optimistix-newton",
     "optimistix-lm",
     "casadi-ipopt",
+    "dockhomotopy-1-device-unpinned",
 )
 # The issue's floors: dockhomotopy's verified solutions per second over scipy hybr's.
 TARGETS = {"example1": 15.0, "weighted": 20.0}
@@ -97,8 +110,13 @@ def anchors_for(problem, num: int, seed: int = 0) -> np.ndarray:
     return np.asarray(jax.random.uniform(key, (num, problem.num_unknowns), minval=lo, maxval=hi))
 
 
-def _selected(only: set[str] | None, problem: str, method: str) -> bool:
+def _selected(only: set[str] | None, problem: str, method: str, side: str = "both") -> bool:
+    # side: "one-core" (the pinned child), "all-cores" (the parent) or "both" (--no-pin).
     del problem  # problems are chosen in main
+    if side == "one-core" and method in ALL_CORES:
+        return False
+    if side == "all-cores" and method not in ALL_CORES:
+        return False
     if not only:
         return True
     wanted_methods = only & set(METHODS)
@@ -109,8 +127,17 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
-    problem, args = dh.example1(beta_deg=45.0)
+def setup(name: str):
+    """The problem and its args."""
+    if name == "example1":
+        return dh.example1(beta_deg=45.0)
+    if name == "weighted":
+        return dh.weighted_example(kind=1)
+    return dh.example3()
+
+
+def run_example1(num: int, only, repeats: int, notes: list[str], side="both") -> list:
+    problem, args = setup("example1")
     a = numpy_args(args)
     anchors = anchors_for(problem, num)
     plan = [
@@ -124,6 +151,12 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
                 repeats=repeats,
                 devices=jax.devices(),
                 label=f"dockhomotopy-cores ({len(jax.devices())} devices)",
+            ),
+        ),
+        (
+            "dockhomotopy-1-device-unpinned",
+            lambda: dockhomotopy_track(
+                problem, args, anchors, repeats=repeats, label="dockhomotopy-1-device-unpinned"
             ),
         ),
         (
@@ -146,8 +179,10 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
     ]
     outcomes = []
     for name, go in plan:
-        if not _selected(only, "example1", name):
+        if not _selected(only, "example1", name, side):
             continue
+        if name in ALL_CORES and side == "both":
+            continue  # --no-pin: the one-core rows are already unpinned
         if name in ("dockhomotopy-cores", "scipy-hybr-cores") and len(jax.devices()) < 2:
             continue
         if name == "casadi-ipopt" and not casadi_available():
@@ -158,18 +193,18 @@ def run_example1(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
             continue
         _log(f"example1: {name} from {num} starts ...")
         outcomes.append(go())
-    return summarise(problem, args, outcomes)
+    return outcomes
 
 
-def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str]) -> list[dict]:
-    problem, args = dh.weighted_example(kind=1)
+def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str], side="both"):
+    problem, args = setup("weighted")
     a = numpy_args(args)
     anchors = anchors_for(problem, num)
     outcomes = []
-    if _selected(only, "weighted", "dockhomotopy"):
+    if _selected(only, "weighted", "dockhomotopy", side):
         _log(f"weighted: dockhomotopy from {num} starts ...")
         outcomes.append(dockhomotopy_track(problem, args, anchors, repeats=repeats))
-    if _selected(only, "weighted", "scipy-hybr"):
+    if _selected(only, "weighted", "scipy-hybr", side):
         fewer = anchors[:num_scipy]
         _log(f"weighted: scipy-hybr (solve_ivp shooting) from {fewer.shape[0]} starts ...")
         out = scipy_root(weighted_problem1_residual, a, fewer, "hybr")
@@ -180,11 +215,11 @@ def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str])
                 "(it is slow); rates are per second, so they compare"
             )
         outcomes.append(out)
-    return summarise(problem, args, outcomes)
+    return outcomes
 
 
-def run_example3(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
-    problem, args = dh.example3()
+def run_example3(num: int, only, repeats: int, notes: list[str], side="both") -> list:
+    problem, args = setup("example3")
     a = numpy_args(args)
     anchors = anchors_for(problem, num)
     plan = [
@@ -200,10 +235,38 @@ def run_example3(num: int, only, repeats: int, notes: list[str]) -> list[dict]:
     ]
     outcomes = []
     for name, go in plan:
-        if _selected(only, "example3", name):
+        if _selected(only, "example3", name, side):
             _log(f"example3: {name} from {num} starts ...")
             outcomes.append(go())
-    return summarise(problem, args, outcomes)
+    return outcomes
+
+
+def _order(outcome) -> int:
+    # Rows in the order of METHODS (labels may carry a suffix, e.g. "(2 devices)").
+    name = outcome.method.split(" ")[0]
+    return METHODS.index(name) if name in METHODS else len(METHODS)
+
+
+def run_problems(problems, num, num_scipy, only, repeats, notes, side) -> dict:
+    """The outcomes of the selected methods on each problem, for one side."""
+    runs = {}
+    if "example1" in problems:
+        runs["example1"] = run_example1(num, only, repeats, notes, side)
+    if "weighted" in problems:
+        runs["weighted"] = run_weighted(num, num_scipy, only, repeats, notes, side)
+    if "example3" in problems:
+        runs["example3"] = run_example3(num, only, repeats, notes, side)
+    return runs
+
+
+def _one_core_child(argv, out: Path) -> tuple[dict, list[str]]:
+    # This script again, pinned to one CPU before JAX starts, running the one-core methods.
+    cmd = [sys.executable, str(Path(__file__).resolve()), *argv, "--child-out", str(out)]
+    done = subprocess.run(cmd, stdout=sys.stderr)
+    if done.returncode != 0:
+        raise RuntimeError(f"the pinned one-core run failed: {' '.join(cmd)}")
+    with open(out, "rb") as f:
+        return pickle.load(f)
 
 
 def main(argv=None):
@@ -230,8 +293,19 @@ def main(argv=None):
         default=os.cpu_count() or 1,
         help="host devices for dockhomotopy-cores (default: all cores)",
     )
+    parser.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="run the one-core methods in this process, unpinned (see above)",
+    )
+    parser.add_argument("--child-out", default=None, help=argparse.SUPPRESS)
+    argv = sys.argv[1:] if argv is None else list(argv)
     opts = parser.parse_args(argv)
-    if opts.cores > 1:
+    pin = not opts.no_pin and hasattr(os, "sched_setaffinity")
+    if opts.child_out:
+        # The pinned child: one CPU, before JAX starts its CPU backend (one device).
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    elif opts.cores > 1:
         # Before JAX starts its CPU backend: one host device per core.
         jax.config.update("jax_num_cpu_devices", opts.cores)
     only = {s.strip() for s in opts.only.split(",") if s.strip()}
@@ -245,16 +319,28 @@ def main(argv=None):
     repeats = max(1, opts.repeats)
 
     notes: list[str] = []
-    sections = {}
     t0 = time.perf_counter()
-    problems = only & set(PROBLEMS) or set(PROBLEMS)
-    if "example1" in problems:
-        sections["example1"] = run_example1(num, only, repeats, notes)
-    if "weighted" in problems:
-        sections["weighted"] = run_weighted(num, num_scipy, only, repeats, notes)
-    if "example3" in problems:
-        sections["example3"] = run_example3(num, only, repeats, notes)
-    sections = {k: v for k, v in sections.items() if v}
+    problems = [p for p in PROBLEMS if p in (only & set(PROBLEMS) or set(PROBLEMS))]
+    if opts.child_out:
+        runs = run_problems(problems, num, num_scipy, only, repeats, notes, "one-core")
+        with open(opts.child_out, "wb") as f:
+            pickle.dump((runs, notes), f)
+        return None
+    if pin:
+        with tempfile.TemporaryDirectory() as tmp:
+            runs, notes = _one_core_child(argv, Path(tmp) / "one_core.pkl")
+        _log(f"one-core methods ran pinned to one CPU ({time.perf_counter() - t0:.0f} s)")
+        more = run_problems(problems, num, num_scipy, only, repeats, notes, "all-cores")
+        for name, outcomes in more.items():
+            runs.setdefault(name, []).extend(outcomes)
+    else:
+        runs = run_problems(problems, num, num_scipy, only, repeats, notes, "both")
+        notes.append("--no-pin: the one-core methods ran unpinned, in one process")
+    sections = {}
+    for name, outcomes in runs.items():
+        if outcomes:
+            problem, args = setup(name)
+            sections[name] = summarise(problem, args, sorted(outcomes, key=_order))
 
     ratios = {}
     for name, rows in sections.items():
@@ -283,6 +369,7 @@ def main(argv=None):
         "sections": sections,
         "ratios": ratios,
         "notes": notes,
+        "one_core_pinned": pin,
         "wall_s": time.perf_counter() - t0,
     }
     path = write_json("compare_quick" if opts.quick else "compare", payload)
