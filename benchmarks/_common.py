@@ -36,6 +36,26 @@ def machine() -> dict:
     }
 
 
+def pin_to_one_cpu() -> bool:
+    """Pins this process to one CPU (the lowest it may use), before JAX starts its CPU
+    backend, so that a one-core measurement uses one core: unpinned, XLA's CPU runtime hands
+    a single device's kernels to the threads of every core (on the 2-core machine of
+    `benchmarks/README.md` that made the tracker about 25% slower, not faster). Returns
+    False where the platform cannot pin (not Linux)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return False
+    cpu = {min(os.sched_getaffinity(0))}
+    # Every thread already running (importing JAX starts one), then the process: threads
+    # started later inherit it.
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            os.sched_setaffinity(int(task.name), cpu)
+        except OSError:
+            pass  # the thread has ended
+    os.sched_setaffinity(0, cpu)
+    return True
+
+
 def timed(fn, *, repeats: int = 3):
     """Runs `fn` once cold and `repeats` times warm.
 

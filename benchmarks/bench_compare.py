@@ -303,8 +303,7 @@ def main(argv=None):
     opts = parser.parse_args(argv)
     pin = not opts.no_pin and hasattr(os, "sched_setaffinity")
     if opts.child_out:
-        # The pinned child: one CPU, before JAX starts its CPU backend (one device).
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        _common.pin_to_one_cpu()  # the child: before JAX starts its CPU backend
     elif opts.cores > 1:
         # Before JAX starts its CPU backend: one host device per core.
         jax.config.update("jax_num_cpu_devices", opts.cores)

@@ -11,7 +11,8 @@
   exponent, fitted as cost ∝ size^p by least squares on log-log, against the number of
   unknowns and against n.
 
-Compilation is timed apart from running (each shape compiles once). Writes
+One core, pinned (`--no-pin`: not; see `_common.pin_to_one_cpu`). Compilation is timed
+apart from running (each shape compiles once). Writes
 results/scaling.json (results/scaling_quick.json with --quick) and prints Markdown tables.
 """
 
@@ -104,7 +105,9 @@ def main(argv=None):
     parser.add_argument("--links", default=None, help="comma-separated link counts")
     parser.add_argument("--repeats", type=int, default=1, help="warm calls (best is kept)")
     parser.add_argument("--results-dir", default=None, help="where to write the JSON")
+    parser.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
     opts = parser.parse_args(argv)
+    pinned = not opts.no_pin and _common.pin_to_one_cpu()  # before JAX starts
     if opts.results_dir:
         _common.RESULTS_DIR = Path(opts.results_dir)
     batches = (1, 8) if opts.quick else BATCHES
@@ -158,6 +161,7 @@ def main(argv=None):
             "target": "per-path cost grows no faster than about n^3",
         },
         "wall_s": time.perf_counter() - t0,
+        "one_core_pinned": pinned,
     }
     path = write_json("scaling_quick" if opts.quick else "scaling", payload)
     print("\n### Throughput against batch size (Example 1)\n")

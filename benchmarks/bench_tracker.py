@@ -1,12 +1,14 @@
 """Throughput of `track_batch` on Brown's almost-linear function (n = 5 and 50) for 1, 64,
-1024 and 8192 anchors, with compilation timed apart. Writes results/tracker.json.
+1024 and 8192 anchors, with compilation timed apart, on one CPU (pinned; `--no-pin` not).
+Writes results/tracker.json (tracker_quick.json with --quick).
 
-    python benchmarks/bench_tracker.py [--quick]
+    python benchmarks/bench_tracker.py [--quick] [--no-pin]
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -15,8 +17,10 @@ import numpy as np
 import dockhomotopy as dh
 
 try:
+    from . import _common
     from ._common import table, timed, write_json
 except ImportError:  # run as a script
+    import _common
     from _common import table, timed, write_json
 
 
@@ -61,15 +65,23 @@ def run(sizes=(5, 50), batches=(1, 64, 1024, 8192)) -> list[dict]:
     return rows
 
 
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="small batches only")
-    opts = parser.parse_args()
+    parser.add_argument("--results-dir", default=None, help="where to write the JSON")
+    parser.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
+    opts = parser.parse_args(argv)
+    pinned = not opts.no_pin and _common.pin_to_one_cpu()  # before JAX starts
+    if opts.results_dir:
+        _common.RESULTS_DIR = Path(opts.results_dir)
     batches = (1, 64) if opts.quick else (1, 64, 1024, 8192)
     rows = run(batches=batches)
-    path = write_json(
-        "tracker", {"problem": "Brown almost-linear, anchors U[-box,box]^n", "rows": rows}
-    )
+    payload = {
+        "problem": "Brown almost-linear, anchors U[-box,box]^n",
+        "one_core_pinned": pinned,
+        "rows": rows,
+    }
+    path = write_json("tracker_quick" if opts.quick else "tracker", payload)
     cols = ["n", "box", "anchors", "compile_s", "run_s", "us_per_path", "success", "mean_jac"]
     print(table(rows, cols))
     print(f"wrote {path}")

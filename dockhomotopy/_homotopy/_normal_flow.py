@@ -99,7 +99,7 @@ class NormalFlowState(eqx.Module):
     corrector: _Corrector
 
 
-CORRECTOR_TESTS = ("estimate", "step")
+CORRECTOR_TESTS = ("step", "estimate")
 
 
 def _ratio(num, den):
@@ -118,19 +118,17 @@ class NormalFlow(eqx.Module):
 
     - `rtol`, `atol`: curve-tracking tolerances (HOMPACK's ARCRE, ARCAE) on the corrector's
         point z, in the form `rtol * ||z|| + atol`; `corrector_test` says what they bound.
-    - `corrector_test`: when a corrector has converged. "step" (HOMPACK's test): its last
-        Newton step is within the tolerance, so the point the step started from already
-        was. "estimate" (the default): also when the error left in the new point, estimated
+    - `corrector_test`: when a corrector has converged. "step" (the default, HOMPACK's
+        test): its last Newton step is within the tolerance, so the point the step started
+        from already was. "estimate": also when the error left in the new point, estimated
         from the contraction theta = ||dz_k|| / ||dz_{k-1}|| of the last two steps as
-        theta / (1 - theta) * ||dz_k||, is within the tolerance; this saves the iteration
-        that only confirms convergence. Both accept the new point. Measured (1024 anchors
-        each): Example 1 took 31.1 Jacobians per path instead of 35.4 and landed every path
-        on the same root as "step"; the weighted problem (kind 1, 256 anchors) 29.5 instead
-        of 33.3, same roots; Example 3 (Problem 2, where most curves diverge) verified 38
-        paths instead of 42.
-    - `answer_rtol`, `answer_atol`: end-game tolerances (ANSRE, ANSAE) on the last Newton step
-        at alpha = 1.
-    - `residual_tol`: largest ||F(w)||_2 at the answer for `success`.
+        theta / (1 - theta) * ||dz_k||, is within the tolerance. That skips the iteration
+        that only confirms convergence, and with it the check that the steps still shrink:
+        measured on Example 1 it took 31.1 Jacobians per path instead of 35.4 (1024 anchors,
+        same roots), but from 8192 anchors it ended 2 paths short of alpha = 1 that "step"
+        tracks to the end (one `lost`: a corrector stopped on a point at alpha < 0 where
+        "step"'s confirming iteration kept the curve; one `max_steps_reached`), and lost 1 of
+        8192 on Brown's function (n = 5). A trade of robustness for speed.
     - `max_steps`: budget of step attempts (accepted or rejected).
     - `max_corrector_iters`: Newton iterations per step before the step is halved.
     - `h0`, `hmin`, `hmax`: first, smallest and largest step (in arc length); the largest
@@ -184,7 +182,7 @@ class NormalFlow(eqx.Module):
     restarts: int = 0
     record: int = 0
     linear_solver: str = eqx.field(static=True, default="auto")
-    corrector_test: str = eqx.field(static=True, default="estimate")
+    corrector_test: str = eqx.field(static=True, default="step")
     endgame_iters: int = 8
     endgame_chords: int = 0
 

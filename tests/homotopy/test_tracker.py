@@ -39,7 +39,7 @@ def test_end_game_with_and_without_chord_iterations(chords):
 
 @pytest.mark.parametrize("n", [5, 50])
 def test_estimated_convergence_saves_the_confirming_iteration(n):
-    # HOMPACK's test ("step") and the error estimate (the default) track the same curve to
+    # HOMPACK's test ("step", the default) and the error estimate track the same curve to
     # the same root; the estimate stops a corrector an iteration earlier where the
     # contraction shows that the new point is already within the tolerance.
     runs = {
