@@ -25,9 +25,11 @@ dockhomotopy's one-device run about 25% slower on this 2-core machine, not faste
 Python loop took the same time either way). Example 1 also reports that unpinned run
 (`dockhomotopy-1-device-unpinned`, in the parent process). `--no-pin` runs everything in one
 process, as before.
-Each time is the best of `--repeats` (3) runs, scipy's multistarts included (the weighted
-scipy row and CasADi run once: they are slow), so that a slow moment of a shared machine
-does not decide a ratio.
+Examples 1 and 3 run in `--repeats` (3) rounds, each running every method once, and each
+time is the method's best round, scipy's multistarts included (CasADi runs in the first
+round only; on the weighted problem dockhomotopy's time is the best of `--repeats` warm
+calls and scipy runs once: both are slow). A slow minute of a shared machine then slows one
+round of every method rather than every run of one, and does not decide a ratio.
 `--only` takes problem names and/or method names (dockhomotopy, scipy-hybr, scipy-lm,
 optimistix-newton, optimistix-lm, casadi-ipopt). Writes results/compare.json
 (results/compare_quick.json with --quick) and prints Markdown tables.
@@ -141,14 +143,14 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
     a = numpy_args(args)
     anchors = anchors_for(problem, num)
     plan = [
-        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=repeats)),
+        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
         (
             "dockhomotopy-cores",
             lambda: dockhomotopy_track(
                 problem,
                 args,
                 anchors,
-                repeats=repeats,
+                repeats=1,
                 devices=jax.devices(),
                 label=f"dockhomotopy-cores ({len(jax.devices())} devices)",
             ),
@@ -156,28 +158,28 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
         (
             "dockhomotopy-1-device-unpinned",
             lambda: dockhomotopy_track(
-                problem, args, anchors, repeats=repeats, label="dockhomotopy-1-device-unpinned"
+                problem, args, anchors, repeats=1, label="dockhomotopy-1-device-unpinned"
             ),
         ),
         (
             "scipy-hybr",
-            lambda: scipy_root(problem1_residual, a, anchors, "hybr", repeats=repeats),
+            lambda: scipy_root(problem1_residual, a, anchors, "hybr", repeats=1),
         ),
         (
             "scipy-hybr-cores",
             lambda: scipy_root_processes(
-                problem1_residual, a, anchors, "hybr", len(jax.devices()), repeats=repeats
+                problem1_residual, a, anchors, "hybr", len(jax.devices()), repeats=1
             ),
         ),
-        ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm", repeats=repeats)),
+        ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm", repeats=1)),
         (
             "optimistix-newton",
-            lambda: optimistix_solve(problem, args, anchors, "newton", repeats=repeats),
+            lambda: optimistix_solve(problem, args, anchors, "newton", repeats=1),
         ),
-        ("optimistix-lm", lambda: optimistix_solve(problem, args, anchors, "lm", repeats=repeats)),
+        ("optimistix-lm", lambda: optimistix_solve(problem, args, anchors, "lm", repeats=1)),
         ("casadi-ipopt", lambda: casadi_ipopt(a, anchors)),
     ]
-    outcomes = []
+    runnable = []
     for name, go in plan:
         if not _selected(only, "example1", name, side):
             continue
@@ -191,9 +193,8 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
             )
             _log(notes[-1])
             continue
-        _log(f"example1: {name} from {num} starts ...")
-        outcomes.append(go())
-    return outcomes
+        runnable.append((name, go))
+    return _in_rounds("example1", runnable, num, only, repeats, side, once=("casadi-ipopt",))
 
 
 def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str], side="both"):
@@ -223,22 +224,33 @@ def run_example3(num: int, only, repeats: int, notes: list[str], side="both") ->
     a = numpy_args(args)
     anchors = anchors_for(problem, num)
     plan = [
-        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=repeats)),
-        (
-            "scipy-hybr",
-            lambda: scipy_root(problem2_residual, a, anchors, "hybr", repeats=repeats),
-        ),
+        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
+        ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr", repeats=1)),
         (
             "optimistix-newton",
-            lambda: optimistix_solve(problem, args, anchors, "newton", repeats=repeats),
+            lambda: optimistix_solve(problem, args, anchors, "newton", repeats=1),
         ),
     ]
-    outcomes = []
-    for name, go in plan:
-        if _selected(only, "example3", name, side):
-            _log(f"example3: {name} from {num} starts ...")
-            outcomes.append(go())
-    return outcomes
+    return _in_rounds("example3", plan, num, only, repeats, side)
+
+
+def _in_rounds(problem_name, plan, num, only, repeats, side, once=()) -> list:
+    # Every selected method once per round, `repeats` rounds, keeping each method's best
+    # run: a slow minute of a shared machine then slows one round of every method, rather
+    # than all the repeats of one method. Compile time is the first round's; methods in
+    # `once` (slow) run in the first round only.
+    best: dict = {}
+    for r in range(repeats):
+        for name, go in plan:
+            if not _selected(only, problem_name, name, side) or (r and name in once):
+                continue
+            _log(f"{problem_name}: {name} from {num} starts (round {r + 1}/{repeats}) ...")
+            out = go()
+            if name not in best:
+                best[name] = out
+            elif out.run_s < best[name].run_s:
+                best[name].run_s = out.run_s
+    return list(best.values())
 
 
 def _order(outcome) -> int:
