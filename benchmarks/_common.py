@@ -40,7 +40,7 @@ def pin_to_one_cpu() -> bool:
     """Pins this process to one CPU (the lowest it may use), before JAX starts its CPU
     backend, so that a one-core measurement uses one core: unpinned, XLA's CPU runtime hands
     a single device's kernels to the threads of every core (on the 2-core machine of
-    `benchmarks/README.md` that made the tracker about 25% slower, not faster). Returns
+    `benchmarks/README.md` that made the tracker about 30% slower, not faster). Returns
     False where the platform cannot pin (not Linux)."""
     if not hasattr(os, "sched_setaffinity"):
         return False

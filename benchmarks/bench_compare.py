@@ -21,7 +21,7 @@ Every end point is verified by a fresh evaluation of the JAX residual (‖F‖ �
 The one-core methods (every method but the `-cores` ones) run in a child process pinned to
 one CPU (`os.sched_setaffinity`, Linux), so that "one core" means one core: unpinned, XLA's
 CPU runtime spreads a single device's kernels over the thread pool of every core, which made
-dockhomotopy's one-device run about 25% slower on this 2-core machine, not faster (scipy's
+dockhomotopy's one-device run about 30% slower on this 2-core machine, not faster (scipy's
 Python loop took the same time either way). Example 1 also reports that unpinned run
 (`dockhomotopy-1-device-unpinned`, in the parent process). `--no-pin` runs everything in one
 process, as before.
