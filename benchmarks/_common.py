@@ -36,13 +36,18 @@ def machine() -> dict:
     }
 
 
+def can_pin() -> bool:
+    """Whether this platform can pin a process to a CPU (Linux)."""
+    return hasattr(os, "sched_setaffinity")
+
+
 def pin_to_one_cpu() -> bool:
     """Pins this process to one CPU (the lowest it may use), before JAX starts its CPU
     backend, so that a one-core measurement uses one core: unpinned, XLA's CPU runtime hands
     a single device's kernels to the threads of every core (on the 2-core machine of
     `benchmarks/README.md` that made the tracker about 30% slower, not faster). Returns
     False where the platform cannot pin (not Linux)."""
-    if not hasattr(os, "sched_setaffinity"):
+    if not can_pin():
         return False
     cpu = {min(os.sched_getaffinity(0))}
     # Every thread already running (importing JAX starts one), then the process: threads
@@ -54,6 +59,23 @@ def pin_to_one_cpu() -> bool:
             pass  # the thread has ended
     os.sched_setaffinity(0, cpu)
     return True
+
+
+def add_output_options(parser, *, pin: bool) -> None:
+    """`--results-dir`, and with `pin` also `--no-pin` (the script pins itself to one CPU
+    unless told not to)."""
+    parser.add_argument("--results-dir", default=None, help="where to write the JSON")
+    if pin:
+        parser.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
+
+
+def apply_output_options(opts, *, pin: bool) -> bool:
+    """Acts on `add_output_options`' flags, before JAX starts: the results directory, and
+    with `pin` the pinning. Returns whether this process is now pinned to one CPU."""
+    global RESULTS_DIR
+    if opts.results_dir:
+        RESULTS_DIR = Path(opts.results_dir)
+    return pin and not opts.no_pin and pin_to_one_cpu()
 
 
 def timed(fn, *, repeats: int = 3):

@@ -50,20 +50,15 @@ def dockhomotopy_track(
     )
 
 
-def scipy_root(
-    residual, a, anchors, method: str, *, label: str | None = None, repeats: int = 1
-) -> Outcome:
-    """`scipy.optimize.root(residual, x0, args=(a,), method=method)` from every anchor.
+def scipy_root(residual, a, anchors, method: str, *, label: str | None = None) -> Outcome:
+    """`scipy.optimize.root(residual, x0, args=(a,), method=method)` from every anchor,
+    timed once (`bench_compare.py` repeats it in rounds).
 
-    No Jacobian is passed (finite differences, scipy's default); `tol=1e-12`. The whole
-    multistart runs `repeats` times and the best time is kept, as for the JAX methods'
-    warm calls.
+    No Jacobian is passed (finite differences, scipy's default); `tol=1e-12`.
     """
-    run = float("inf")
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        ws, failures = _root_all(residual, a, anchors, method)
-        run = min(run, time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    ws, failures = _root_all(residual, a, anchors, method)
+    run = time.perf_counter() - t0
     note = f"{failures} raised" if failures else ""
     return Outcome(label or f"scipy-{method}", ws, 0.0, run, note=note)
 
@@ -89,22 +84,18 @@ def _ready(_):
     return True
 
 
-def scipy_root_processes(
-    residual, a, anchors, method: str, processes: int, *, repeats: int = 1
-) -> Outcome:
+def scipy_root_processes(residual, a, anchors, method: str, processes: int) -> Outcome:
     """`scipy_root` multistart spread over `processes` worker processes (spawned, so that
-    no JAX thread is forked); the workers' start-up is not timed; best of `repeats`."""
+    no JAX thread is forked), timed once; the workers' start-up is not timed."""
     import multiprocessing
 
     anchors = np.asarray(anchors, dtype=np.float64)
     chunks = [c for c in np.array_split(anchors, 4 * processes) if len(c)]
-    run = float("inf")
     with multiprocessing.get_context("spawn").Pool(processes) as pool:
         pool.map(_ready, range(processes))
-        for _ in range(max(1, repeats)):
-            t0 = time.perf_counter()
-            parts = pool.starmap(_root_all, [(residual, a, c, method) for c in chunks])
-            run = min(run, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        parts = pool.starmap(_root_all, [(residual, a, c, method) for c in chunks])
+        run = time.perf_counter() - t0
     ws = np.concatenate([w for w, _ in parts])
     failures = sum(f for _, f in parts)
     note = f"{processes} processes" + (f", {failures} raised" if failures else "")

@@ -163,15 +163,13 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
         ),
         (
             "scipy-hybr",
-            lambda: scipy_root(problem1_residual, a, anchors, "hybr", repeats=1),
+            lambda: scipy_root(problem1_residual, a, anchors, "hybr"),
         ),
         (
             "scipy-hybr-cores",
-            lambda: scipy_root_processes(
-                problem1_residual, a, anchors, "hybr", len(jax.devices()), repeats=1
-            ),
+            lambda: scipy_root_processes(problem1_residual, a, anchors, "hybr", len(jax.devices())),
         ),
-        ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm", repeats=1)),
+        ("scipy-lm", lambda: scipy_root(problem1_residual, a, anchors, "lm")),
         (
             "optimistix-newton",
             lambda: optimistix_solve(problem, args, anchors, "newton", repeats=1),
@@ -183,8 +181,8 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
     for name, go in plan:
         if not _selected(only, "example1", name, side):
             continue
-        if name in ALL_CORES and side == "both":
-            continue  # --no-pin: the one-core rows are already unpinned
+        if name == "dockhomotopy-1-device-unpinned" and side == "both":
+            continue  # --no-pin: the "dockhomotopy" row is already that run
         if name in ("dockhomotopy-cores", "scipy-hybr-cores") and len(jax.devices()) < 2:
             continue
         if name == "casadi-ipopt" and not casadi_available():
@@ -194,7 +192,7 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
             _log(notes[-1])
             continue
         runnable.append((name, go))
-    return _in_rounds("example1", runnable, num, only, repeats, side, once=("casadi-ipopt",))
+    return _in_rounds("example1", runnable, num, repeats, once=("casadi-ipopt",))
 
 
 def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str], side="both"):
@@ -225,24 +223,25 @@ def run_example3(num: int, only, repeats: int, notes: list[str], side="both") ->
     anchors = anchors_for(problem, num)
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
-        ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr", repeats=1)),
+        ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr")),
         (
             "optimistix-newton",
             lambda: optimistix_solve(problem, args, anchors, "newton", repeats=1),
         ),
     ]
-    return _in_rounds("example3", plan, num, only, repeats, side)
+    plan = [(name, go) for name, go in plan if _selected(only, "example3", name, side)]
+    return _in_rounds("example3", plan, num, repeats)
 
 
-def _in_rounds(problem_name, plan, num, only, repeats, side, once=()) -> list:
-    # Every selected method once per round, `repeats` rounds, keeping each method's best
+def _in_rounds(problem_name, plan, num, repeats, once=()) -> list:
+    # Every method of `plan` once per round, `repeats` rounds, keeping each method's best
     # run: a slow minute of a shared machine then slows one round of every method, rather
     # than all the repeats of one method. Compile time is the first round's; methods in
     # `once` (slow) run in the first round only.
     best: dict = {}
     for r in range(repeats):
         for name, go in plan:
-            if not _selected(only, problem_name, name, side) or (r and name in once):
+            if r and name in once:
                 continue
             _log(f"{problem_name}: {name} from {num} starts (round {r + 1}/{repeats}) ...")
             out = go()
@@ -295,10 +294,10 @@ def main(argv=None):
         "--repeats",
         type=int,
         default=3,
-        help="timed runs of each method, scipy's included (the best is kept); the weighted "
-        "scipy row runs once (it is slow)",
+        help="rounds of Examples 1 and 3 (each method once per round, its best round kept) "
+        "and warm calls of dockhomotopy on the weighted problem (its scipy row runs once)",
     )
-    parser.add_argument("--results-dir", default=None, help="where to write the JSON")
+    _common.add_output_options(parser, pin=False)  # its own --no-pin: see above
     parser.add_argument(
         "--cores",
         type=int,
@@ -313,7 +312,7 @@ def main(argv=None):
     parser.add_argument("--child-out", default=None, help=argparse.SUPPRESS)
     argv = sys.argv[1:] if argv is None else list(argv)
     opts = parser.parse_args(argv)
-    pin = not opts.no_pin and hasattr(os, "sched_setaffinity")
+    pin = not opts.no_pin and _common.can_pin()
     if opts.child_out:
         _common.pin_to_one_cpu()  # the child: before JAX starts its CPU backend
     elif opts.cores > 1:
@@ -323,8 +322,7 @@ def main(argv=None):
     unknown = only - set(PROBLEMS) - set(METHODS)
     if unknown:
         parser.error(f"--only: unknown names {sorted(unknown)}; choose from {PROBLEMS + METHODS}")
-    if opts.results_dir:
-        _common.RESULTS_DIR = Path(opts.results_dir)
+    _common.apply_output_options(opts, pin=False)
     num = 8 if opts.quick else opts.anchors
     num_scipy = min(2 if opts.quick else opts.weighted_scipy_anchors, num)
     repeats = max(1, opts.repeats)

@@ -78,10 +78,9 @@ def main(argv=None):
     )
     parser.add_argument("--quick", action="store_true", help="8 anchors")
     parser.add_argument("--anchors", type=int, default=1024)
-    parser.add_argument("--results-dir", default=None, help="where to write the JSON")
+    _common.add_output_options(parser, pin=False)
     opts = parser.parse_args(argv)
-    if opts.results_dir:
-        _common.RESULTS_DIR = Path(opts.results_dir)
+    _common.apply_output_options(opts, pin=False)
     num = 8 if opts.quick else opts.anchors
 
     rows = []

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -104,12 +103,9 @@ def main(argv=None):
     parser.add_argument("--batches", default=None, help="comma-separated batch sizes")
     parser.add_argument("--links", default=None, help="comma-separated link counts")
     parser.add_argument("--repeats", type=int, default=1, help="warm calls (best is kept)")
-    parser.add_argument("--results-dir", default=None, help="where to write the JSON")
-    parser.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
+    _common.add_output_options(parser, pin=True)
     opts = parser.parse_args(argv)
-    pinned = not opts.no_pin and _common.pin_to_one_cpu()  # before JAX starts
-    if opts.results_dir:
-        _common.RESULTS_DIR = Path(opts.results_dir)
+    pinned = _common.apply_output_options(opts, pin=True)
     batches = (1, 8) if opts.quick else BATCHES
     links = (3, 4) if opts.quick else LINKS
     if opts.batches:

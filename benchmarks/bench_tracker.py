@@ -8,7 +8,6 @@ Writes results/tracker.json (tracker_quick.json with --quick).
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -68,12 +67,9 @@ def run(sizes=(5, 50), batches=(1, 64, 1024, 8192)) -> list[dict]:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="small batches only")
-    parser.add_argument("--results-dir", default=None, help="where to write the JSON")
-    parser.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
+    _common.add_output_options(parser, pin=True)
     opts = parser.parse_args(argv)
-    pinned = not opts.no_pin and _common.pin_to_one_cpu()  # before JAX starts
-    if opts.results_dir:
-        _common.RESULTS_DIR = Path(opts.results_dir)
+    pinned = _common.apply_output_options(opts, pin=True)
     batches = (1, 64) if opts.quick else (1, 64, 1024, 8192)
     rows = run(batches=batches)
     payload = {
