@@ -28,7 +28,7 @@ from jaxtyping import Array, ArrayLike, Float, PyTree
 from ._implicit import stop_gradient_arrays
 from ._linalg import resolve
 from ._maps import AbstractHomotopy
-from ._normal_flow import NormalFlow
+from ._normal_flow import INT32_MAX, NormalFlow
 from ._results import TrackResult
 from ._track import prepare, with_implicit_derivative
 
@@ -207,6 +207,15 @@ def _per_device(solver, homotopy, anchors, args, width, chunk, devices):
     )
 
 
+def _pool_size(name: str, value) -> int:
+    # NumPy integers are accepted (as Python ints: these are static sizes), bools are not.
+    if isinstance(value, np.integer) and not isinstance(value, np.bool_):
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= INT32_MAX:
+        raise ValueError(f"`{name}` must be an integer in [1, {INT32_MAX}], got {value!r}")
+    return value
+
+
 def _check_devices(solver, n1, devices):
     if len(devices) > 1 and any(d.platform == "cpu" for d in devices):
         method = resolve(solver.linear_solver, n1)
@@ -250,9 +259,7 @@ def track_batch(
 
     A `TrackResult` whose fields have a leading axis N, in the order of `anchors`.
     """
-    for name, value in (("width", width), ("chunk", chunk)):
-        if not (isinstance(value, int) and value >= 1):
-            raise ValueError(f"`{name}` must be an integer >= 1, got {value!r}")
+    width, chunk = _pool_size("width", width), _pool_size("chunk", chunk)
     solver, hom, anchors = prepare(fn, anchors, args, options, homotopy, 2, "anchors")
     devices = tuple(jax.devices() if devices is None else devices)
     _check_devices(solver, anchors.shape[1] + 1, devices)

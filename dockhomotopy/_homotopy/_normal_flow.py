@@ -22,6 +22,7 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .._xla import materialise
@@ -101,6 +102,28 @@ class NormalFlowState(eqx.Module):
 
 CORRECTOR_TESTS = ("step", "estimate")
 
+# The counters inside the compiled loop are int32: an integer option must fit one.
+INT32_MAX = 2**31 - 1
+# The most points `record` may keep per path: each costs (n + 2) * 8 bytes, per path, and a
+# batch keeps every path's buffer (at n = 9, 10^6 points are 88 MB a path).
+MAX_RECORD = 10**6
+
+
+def _plain_number(value):
+    # NumPy scalars become Python numbers. Equinox takes a NumPy scalar for an array, so
+    # under jit it would be traced, and these options size buffers and loops.
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    return value
+
+
+def _number(default):
+    return eqx.field(default=default, converter=_plain_number)
+
 
 def _ratio(num, den):
     return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
@@ -129,7 +152,9 @@ class NormalFlow(eqx.Module):
         tracks to the end (one `lost`: a corrector stopped on a point at alpha < 0 where
         "step"'s confirming iteration kept the curve; one `max_steps_reached`), and lost 1 of
         8192 on Brown's function (n = 5). A trade of robustness for speed.
-    - `max_steps`: budget of step attempts (accepted or rejected).
+    - `max_steps`: budget of step attempts (accepted or rejected). This and the other
+        integer options take Python or NumPy integers (not bools) up to 2**31 - 1: the
+        loop's counters are int32.
     - `max_corrector_iters`: Newton iterations per step before the step is halved.
     - `h0`, `hmin`, `hmax`: first, smallest and largest step (in arc length); the largest
         step is `hmax * max(1, ||(alpha, w)||)`.
@@ -145,7 +170,8 @@ class NormalFlow(eqx.Module):
         lost rank.
     - `restarts`: how many times a lost curve (alpha < 0) is restarted from (0, a) with 10x
         tighter tracking tolerances, as HOMPACK advises.
-    - `record`: size of the buffer of accepted points kept for plotting (0: none).
+    - `record`: size of the buffer of accepted points kept for plotting (0: none), at
+        most 10**6; every path of a batch keeps (n + 2) * 8 bytes per point.
     - `linear_solver`: "gauss" (elimination of the augmented matrix written out in
         jax.numpy), "lu" (the same with LAPACK), "qr" (HOMPACK's QR of the transposed
         Jacobian) or "auto" (the default: "gauss" up to 24 unknowns, "lu" above). All are
@@ -160,31 +186,31 @@ class NormalFlow(eqx.Module):
         anchors each), and 0 made a whole Example 1 run about 14% faster than 1.
     """
 
-    rtol: float = 1e-4
-    atol: float = 1e-4
-    answer_rtol: float = 1e-10
-    answer_atol: float = 1e-10
-    residual_tol: float = 1e-10
-    max_steps: int = 1000
-    max_corrector_iters: int = 4
-    h0: float = 0.1
-    hmin: float = 1e-10
-    hmax: float = 1.0
-    bmin: float = 0.1
-    bmax: float = 3.0
-    lideal: float = 0.1
-    rideal: float = 0.01
-    dideal: float = 0.01
-    p: float = 2.0
-    max_turn: float = math.pi / 3
-    max_norm: float = 1e3
-    rank_tol: float = 1e-13
-    restarts: int = 0
-    record: int = 0
+    rtol: float = _number(1e-4)
+    atol: float = _number(1e-4)
+    answer_rtol: float = _number(1e-10)
+    answer_atol: float = _number(1e-10)
+    residual_tol: float = _number(1e-10)
+    max_steps: int = _number(1000)
+    max_corrector_iters: int = _number(4)
+    h0: float = _number(0.1)
+    hmin: float = _number(1e-10)
+    hmax: float = _number(1.0)
+    bmin: float = _number(0.1)
+    bmax: float = _number(3.0)
+    lideal: float = _number(0.1)
+    rideal: float = _number(0.01)
+    dideal: float = _number(0.01)
+    p: float = _number(2.0)
+    max_turn: float = _number(math.pi / 3)
+    max_norm: float = _number(1e3)
+    rank_tol: float = _number(1e-13)
+    restarts: int = _number(0)
+    record: int = _number(0)
     linear_solver: str = eqx.field(static=True, default="auto")
     corrector_test: str = eqx.field(static=True, default="step")
-    endgame_iters: int = 8
-    endgame_chords: int = 0
+    endgame_iters: int = _number(8)
+    endgame_chords: int = _number(0)
 
     def __check_init__(self):
         positive = dict(
@@ -202,10 +228,16 @@ class NormalFlow(eqx.Module):
             p=self.p,
             max_norm=self.max_norm,
             max_turn=self.max_turn,
+            rank_tol=self.rank_tol,
         )
         for name, value in positive.items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value > 0):
                 raise ValueError(f"NormalFlow: `{name}` must be a finite number > 0, got {value!r}")
+        if not self.rank_tol < 1:
+            raise ValueError(
+                f"NormalFlow: `rank_tol` is a pivot ratio in (0, 1), got {self.rank_tol!r}"
+            )
         if not self.hmin <= self.h0 <= self.hmax:
             raise ValueError(
                 f"NormalFlow: need hmin <= h0 <= hmax, got {self.hmin}, {self.h0}, {self.hmax}"
@@ -214,14 +246,24 @@ class NormalFlow(eqx.Module):
             raise ValueError(f"NormalFlow: need 0 < bmin < 1 < bmax, got {self.bmin}, {self.bmax}")
         if self.max_turn > math.pi:
             raise ValueError(f"NormalFlow: `max_turn` is an angle in (0, pi], got {self.max_turn}")
-        for name in ("max_steps", "max_corrector_iters", "endgame_iters"):
+        if isinstance(self.record, int) and self.record > MAX_RECORD:
+            raise ValueError(
+                f"NormalFlow: `record={self.record}` would keep at least "
+                f"{self.record * 24 / 1e9:.3g} GB of curve per path ((n + 2) * 8 bytes a "
+                f"point); at most {MAX_RECORD} points are allowed"
+            )
+        integers = dict(
+            max_steps=1, max_corrector_iters=1, endgame_iters=1, restarts=0, record=0,
+            endgame_chords=0,
+        )  # fmt: skip
+        for name, low in integers.items():
             value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"NormalFlow: `{name}` must be an integer >= 1, got {value!r}")
-        for name in ("restarts", "record", "endgame_chords"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 0):
-                raise ValueError(f"NormalFlow: `{name}` must be an integer >= 0, got {value!r}")
+            high = MAX_RECORD if name == "record" else INT32_MAX
+            integer = isinstance(value, int) and not isinstance(value, bool)
+            if not (integer and low <= value <= high):
+                raise ValueError(
+                    f"NormalFlow: `{name}` must be an integer in [{low}, {high}], got {value!r}"
+                )
         if self.corrector_test not in CORRECTOR_TESTS:
             raise ValueError(
                 f"NormalFlow: `corrector_test` must be one of {CORRECTOR_TESTS}, got "

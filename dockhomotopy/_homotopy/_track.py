@@ -60,8 +60,10 @@ def as_anchors(a: ArrayLike, ndim: int, name: str) -> Array:
     if jnp.issubdtype(a.dtype, jnp.complexfloating):
         raise TypeError(f"`{name}` must be real, got dtype {a.dtype}")
     shape = "(n,)" if ndim == 1 else "(N, n)"
-    if a.ndim != ndim or a.shape[-1] < 1 or (ndim == 2 and a.shape[0] < 1):
+    if a.ndim != ndim or a.shape[-1] < 1:
         raise ValueError(f"`{name}` must have shape {shape}, got shape {tuple(a.shape)}")
+    if ndim == 2 and a.shape[0] < 1:
+        raise ValueError(f"`{name}` is empty: N must be >= 1, got shape {tuple(a.shape)}")
     # float32 (or integer) anchors are promoted: the tracker always works in float64.
     a = jnp.asarray(a, jnp.float64)
     if not isinstance(a, jax.core.Tracer):

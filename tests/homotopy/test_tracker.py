@@ -261,6 +261,63 @@ class TestValidation:
         with pytest.raises(ValueError):
             dh.NormalFlow(**kwargs)
 
+    @pytest.mark.parametrize(
+        "kwargs, message",
+        [
+            # 2**31 used to wrap the int32 step counter's limit: every path ended at step 0.
+            (dict(max_steps=2**31), r"`max_steps` must be an integer in \[1, 2147483647\]"),
+            (dict(max_steps=2**32 + 1000), r"in \[1, 2147483647\]"),
+            (dict(max_steps=10**30), r"in \[1, 2147483647\]"),
+            (dict(max_steps=True), "got True"),
+            (dict(max_steps=10.0), "got 10.0"),
+            (dict(endgame_iters=np.bool_(True)), "`endgame_iters` must be an integer"),
+            (dict(restarts=2**31), "`restarts`"),
+            (dict(endgame_chords=-1), r"`endgame_chords` must be an integer in \[0,"),
+            (dict(max_corrector_iters=0), "`max_corrector_iters`"),
+            (dict(record=10**9), "GB of curve per path"),
+            (dict(record=10**6 + 1), r"at most 1000000"),
+            (dict(rank_tol=-1.0), "`rank_tol` must be a finite number > 0"),
+            (dict(rank_tol=float("nan")), "`rank_tol` must be a finite number > 0"),
+            (dict(rank_tol=1.0), r"\(0, 1\)"),
+            (dict(rtol=True), "`rtol` must be a finite number"),
+        ],
+    )
+    def test_integer_and_rank_options(self, kwargs, message):
+        with pytest.raises(ValueError, match=message) as info:
+            dh.NormalFlow(**kwargs)
+        assert "\n" not in str(info.value)
+
+    def test_numpy_scalars_are_accepted_as_options(self):
+        opts = dh.NormalFlow(
+            max_steps=np.int64(3),
+            record=np.int32(4),
+            max_turn=np.float64(1.0),
+            rtol=np.float32(1e-4),
+        )
+        assert type(opts.max_steps) is int and type(opts.max_turn) is float
+        r = dh.track(brown, jnp.zeros(5), options=opts)
+        assert r.result == dh.RESULTS.max_steps_reached
+        assert int(r.num_steps) + int(r.num_rejected) == 3
+        assert int(r.curve.count) == 4  # the start and three accepted points
+
+    @pytest.mark.parametrize(
+        "kwargs, message",
+        [
+            (dict(width=True), "`width` must be an integer"),
+            (dict(width=0), r"\[1, 2147483647\], got 0"),
+            (dict(width=2.0), "got 2.0"),
+            (dict(chunk=False), "`chunk` must be an integer"),
+            (dict(width=2**31), "`width`"),
+        ],
+    )
+    def test_pool_sizes(self, kwargs, message):
+        with pytest.raises(ValueError, match=message):
+            dh.track_batch(brown, jnp.zeros((2, 5)), **kwargs)
+
+    def test_empty_batch(self):
+        with pytest.raises(ValueError, match=r"empty: N must be >= 1, got shape \(0, 5\)"):
+            dh.track_batch(brown, jnp.zeros((0, 5)))
+
     def test_options_type(self):
         with pytest.raises(TypeError):
             dh.track(brown, jnp.zeros(5), options=3)
