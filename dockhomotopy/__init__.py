@@ -17,6 +17,8 @@ from ._examples import example3 as example3
 from ._examples import weighted_example as weighted_example
 from ._homotopy._batch import track_batch as track_batch
 from ._homotopy._maps import AbstractHomotopy as AbstractHomotopy
+from ._homotopy._region import BoundedHomotopy as BoundedHomotopy
+from ._homotopy._region import Region as Region
 from ._homotopy._maps import CustomHomotopy as CustomHomotopy
 from ._homotopy._maps import FixedPointHomotopy as FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow as NormalFlow
@@ -28,13 +30,16 @@ from ._homotopy._track import track as track
 
 # The optimal-control formulation (the paper's Section 2) and the paper's robot and targets.
 from ._ocp import AbstractLagrangian as AbstractLagrangian
+from ._ocp import Bounds as Bounds
 from ._ocp import DockingProblem as DockingProblem
 from ._ocp import Endpoint as Endpoint
 from ._ocp import EulerLagrange as EulerLagrange
 from ._ocp import FunctionLagrangian as FunctionLagrangian
+from ._ocp import Scaling as Scaling
 from ._ocp import Shooting as Shooting
 from ._ocp import SquaredSpeed as SquaredSpeed
 from ._ocp import TerminalRank as TerminalRank
+from ._ocp import characteristic_scales as characteristic_scales
 from ._ocp import Trajectory as Trajectory
 from ._ocp import TrivialDockingProblem as TrivialDockingProblem
 from ._ocp import Unknowns as Unknowns
@@ -44,10 +49,12 @@ from ._ocp import link_cosine_mass as link_cosine_mass
 from ._ocp import terminal_rank as terminal_rank
 from ._robots import AbstractRobot as AbstractRobot
 from ._robots import PlanarManipulator as PlanarManipulator
+from ._solve import BOUNDED_OPTIONS as BOUNDED_OPTIONS
 from ._solve import SolveReport as SolveReport
 from ._solve import SweepTable as SweepTable
 from ._solve import draw_anchors as draw_anchors
 from ._solve import solve as solve
+from ._solve import solve_anchors as solve_anchors
 from ._solve import sweep as sweep
 from ._targets import AbstractTarget as AbstractTarget
 from ._targets import FunctionTarget as FunctionTarget

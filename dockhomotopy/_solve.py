@@ -17,9 +17,13 @@ from jaxtyping import PyTree
 
 from ._analysis import Solution, angular_mask, distinct_roots, relate, to_json
 from ._homotopy._batch import track_batch
+from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
-from ._homotopy._results import TrackResult
+from ._homotopy._region import BoundedHomotopy, Region
+from ._homotopy._results import RESULTS, TrackResult
+from ._ocp._bounds import Bounds
 from ._ocp._problem import second_order_kind
+from ._ocp._scaling import Scaling
 
 RESIDUAL_TOL = 1e-10
 
@@ -37,7 +41,14 @@ class SolveReport:
         "unverified" (the tracker reported success but the fresh residual failed) and
         "nonphysical" (a root with t_f <= 0). Counts add up to `anchors`.
     - `solutions`: the distinct solutions, sorted by cost.
-    - `track`: the raw batched `TrackResult`.
+    - `track`: the raw batched `TrackResult` (its `w` in the units of the unscaled problem).
+    - `homotopy`: which map was tracked: "fixed-point" (the paper's eq. 24) or "bounded"
+        (`BoundedHomotopy` on the problem's `Bounds`).
+    - `scaling`: the `Scaling` the tracker worked in (None: unscaled).
+    - `bounds`: the `Bounds` of the bounded homotopy (None for "fixed-point").
+    - `at_bound`: how many paths ended at a verified zero of the bounded map in the shell
+        around the bounds (a bound active, no root of F on that curve): counted apart from
+        `reached`, never as solutions.
     """
 
     anchors: int
@@ -45,6 +56,10 @@ class SolveReport:
     results: dict[str, int]
     solutions: list[Solution]
     track: TrackResult
+    homotopy: str = "fixed-point"
+    scaling: Scaling | None = None
+    bounds: Bounds | None = None
+    at_bound: int = 0
 
     @property
     def best(self) -> Solution | None:
@@ -56,12 +71,25 @@ class SolveReport:
         return self.reached / max(self.anchors, 1)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
+            "homotopy": self.homotopy,
+            "scaled": self.scaling is not None,
             "anchors": self.anchors,
             "reached": self.reached,
+            "at_bound": self.at_bound,
             "results": dict(self.results),
             "solutions": [s.to_dict() for s in self.solutions],
         }
+        if self.scaling is not None and np.isfinite(self.scaling.time):
+            out["scales"] = {
+                "length": self.scaling.length,
+                "speed": self.scaling.speed,
+                "time": self.scaling.time,
+                "cost": self.scaling.cost,
+            }
+        if self.bounds is not None and self.scaling is not None:
+            out["horizon"] = list(self.bounds.horizon(self.scaling))
+        return out
 
     def to_json(self) -> str:
         return to_json(self.to_dict())
@@ -69,7 +97,8 @@ class SolveReport:
     def summary(self) -> str:
         """A short plain-text table of the solutions."""
         lines = [
-            f"{self.reached}/{self.anchors} anchors reached a verified solution; "
+            f"{self.reached}/{self.anchors} anchors reached a verified solution "
+            f"({self.homotopy} homotopy{', scaled' if self.scaling is not None else ''}); "
             + ", ".join(f"{k}: {v}" for k, v in self.results.items() if v),
             f"{'#':>3} {'t_f':>10} {'cost':>12} {'count':>6} {'residual':>10}  kind",
         ]
@@ -130,6 +159,9 @@ def solve(
     classify: bool = True,
     width: int = 64,
     devices=None,
+    homotopy: str = "auto",
+    scaling: Scaling | bool | str | None = "auto",
+    bounds: Bounds | None = None,
 ) -> SolveReport:
     """Tracks the homotopy from many random anchors and reports the solutions reached.
 
@@ -141,10 +173,23 @@ def solve(
     - `args`: the problem's parameters.
     - `num_anchors`: how many anchors to draw (ignored when `anchors` is given).
     - `key`: `jax.random` key for the draw; default `PRNGKey(0)`, so results repeat.
-    - `anchor_box`: see `draw_anchors`; default q_dot(0) and multipliers in [-1, 1] and
-        t_f in [0.5, 3].
-    - `anchors`: an explicit `(N, num_unknowns)` array of anchors instead of a draw.
-    - `options`: tracking options (`NormalFlow`).
+    - `anchor_box`: see `draw_anchors`, in the unknowns' own units; default the problem's
+        `scaled_anchor_box()` in scaled units when scaled (q̇(0), d, e in [-1, 1] units,
+        t_f in [0.3, 1.75] time scales), else its `default_anchor_box()` (q̇(0) and
+        multipliers in [-1, 1], t_f in [0.5, 3]).
+    - `anchors`: an explicit `(N, num_unknowns)` array of anchors (unscaled units) instead
+        of a draw.
+    - `options`: tracking options (`NormalFlow`); default `NormalFlow()` for the
+        fixed-point map, and `BOUNDED_OPTIONS` (tighter tolerances, two restarts, a larger
+        step budget: bounded curves are long) for the bounded one.
+    - `homotopy`: "fixed-point" (the paper's eq. 24, exactly), "bounded"
+        (`BoundedHomotopy` on `bounds`: curves stay bounded by construction, answers with
+        a bound active get the code `at_bound`), or "auto": "bounded" for Problem 2
+        (kind 2), "fixed-point" otherwise.
+    - `scaling`: a `Scaling`, True (the problem's own `problem.scaling(args)`), False/None
+        (track F itself), or "auto": scaled for Problem 2, unscaled otherwise. Roots are the
+        same either way; the curves, and so which roots are reached, differ.
+    - `bounds`: the `Bounds` of the bounded homotopy (default `Bounds()`).
     - `residual_tol`: the largest ||F(w)|| of a verified solution.
     - `classify`: run the second-order check on each distinct solution.
     - `width`, `devices`: as for `track_batch` (batches spread over all devices).
@@ -153,12 +198,27 @@ def solve(
     of the residual outside the tracker; a path that fails verification is counted as a
     failure, never as a solution.
     """
+    plan = _plan(problem, args, homotopy, scaling, bounds)
+    if options is None:
+        options = BOUNDED_OPTIONS if plan.name == "bounded" else None
     if anchors is None:
         if not (isinstance(num_anchors, int) and num_anchors >= 1):
             raise ValueError(f"num_anchors must be an integer >= 1, got {num_anchors!r}")
         key = jax.random.PRNGKey(0) if key is None else key
-        anchors = draw_anchors(problem, num_anchors, key, anchor_box)
-    r = track_batch(problem.residual, anchors, args, options=options, width=width, devices=devices)
+        anchors_t = _draw(problem, plan, num_anchors, key, anchor_box)
+    else:
+        anchors_t = plan.to_scaled(anchors)
+    r = track_batch(
+        None,
+        anchors_t,
+        plan.args,
+        options=options,
+        width=width,
+        devices=devices,
+        homotopy=plan.homotopy,
+    )
+    r = eqx.tree_at(lambda t: t.w, r, plan.from_scaled(r.w))
+    anchors = anchors_t
     norms, ends = _verify(problem, r.w, args)
     norms = np.asarray(norms)
     t_f = np.asarray(ends.t_f)
@@ -196,13 +256,112 @@ def solve(
         for s, h in zip(solutions, np.asarray(_reduced_hessians(problem, reps, args))):
             s.kind = second_order_kind(h)
     relate(solutions, angular_mask(problem))
+    at_bound = np.asarray(r.result == RESULTS.at_bound)
     return SolveReport(
         anchors=int(anchors.shape[0]),
         reached=int(verified.sum()),
         results=results,
         solutions=solutions,
         track=r,
+        homotopy=plan.name,
+        scaling=plan.scaling,
+        bounds=plan.bounds,
+        at_bound=int(at_bound.sum()),
     )
+
+
+BOUNDED_OPTIONS = NormalFlow(rtol=1e-5, atol=1e-5, restarts=2, max_steps=4000)
+"""The default tracking options of the bounded homotopy (see `solve`)."""
+
+
+def _draw(problem, plan, num_anchors, key, anchor_box):
+    # Anchors in the tracker's units: the scaled box when scaled and no box was given.
+    if anchor_box is None and plan.scaling is not None:
+        return draw_anchors(problem, num_anchors, key, problem.scaled_anchor_box())
+    return plan.to_scaled(draw_anchors(problem, num_anchors, key, anchor_box))
+
+
+def solve_anchors(problem, args, num_anchors: int, key, **solve_kwargs) -> jax.Array:
+    """The anchors `solve(problem, args, num_anchors=..., key=key, **solve_kwargs)` draws,
+    in the unknowns' own (unscaled) units: `Float[Array, "N num_unknowns"]`."""
+    plan = _plan(
+        problem,
+        args,
+        solve_kwargs.get("homotopy", "auto"),
+        solve_kwargs.get("scaling", "auto"),
+        solve_kwargs.get("bounds"),
+    )
+    anchors = _draw(problem, plan, num_anchors, key, solve_kwargs.get("anchor_box"))
+    return plan.from_scaled(anchors)
+
+
+class _ScaledResidual(eqx.Module):
+    # F̃(w̃) = F(S w̃) / D, with (args, scaling) as its args: one compiled map serves every
+    # scaling of the same shapes (a sweep's values each have their own).
+    problem: Any
+
+    def __call__(self, w_scaled, args_and_scaling):
+        args, scaling = args_and_scaling
+        return scaling.scaled_residual(self.problem, w_scaled, args)
+
+
+@dataclasses.dataclass
+class _Plan:
+    name: str
+    homotopy: Any
+    args: Any
+    scaling: Scaling | None
+    bounds: Bounds | None
+
+    def to_scaled(self, w):
+        w = jnp.asarray(w, jnp.float64)
+        return w if self.scaling is None else self.scaling.to_scaled(w)
+
+    def from_scaled(self, w):
+        return w if self.scaling is None else self.scaling.from_scaled(w)
+
+
+def _plan(problem, args, homotopy, scaling, bounds) -> _Plan:
+    # Which map is tracked, in which units: checked before any work starts.
+    kind = getattr(problem, "kind", 1)
+    if homotopy not in ("auto", "fixed-point", "bounded"):
+        raise ValueError(
+            f"homotopy must be 'auto', 'fixed-point' or 'bounded', got {homotopy!r}"
+        )
+    if homotopy == "auto":
+        homotopy = "bounded" if kind == 2 else "fixed-point"
+    if isinstance(scaling, str):
+        if scaling != "auto":
+            raise ValueError(f"scaling must be a Scaling, True, False, None or 'auto', got {scaling!r}")
+        scaling = kind == 2
+    if scaling is True:
+        if not hasattr(problem, "scaling"):
+            raise ValueError("scaling=True needs a problem with a `scaling(args)` method")
+        scaling = problem.scaling(args)
+    elif scaling is False:
+        scaling = None
+    elif scaling is not None and not isinstance(scaling, Scaling):
+        raise TypeError(f"scaling must be a Scaling, True, False or None, got {type(scaling)}")
+    if scaling is not None and scaling.unknowns.shape != (problem.num_unknowns,):
+        raise ValueError(
+            f"scaling has {scaling.unknowns.shape[0]} unknowns, the problem "
+            f"{problem.num_unknowns}"
+        )
+    if bounds is not None and not isinstance(bounds, Bounds):
+        raise TypeError(f"bounds must be a Bounds, got {type(bounds)}")
+    if homotopy == "fixed-point" and bounds is not None:
+        raise ValueError("bounds are used by the bounded homotopy only (homotopy='bounded')")
+    if scaling is None:
+        fn, fn_args = problem.residual, args
+    else:
+        fn, fn_args = _ScaledResidual(problem), (args, scaling)
+    if homotopy == "fixed-point":
+        return _Plan("fixed-point", FixedPointHomotopy(fn), fn_args, scaling, None)
+    bounds = Bounds() if bounds is None else bounds
+    units = Scaling.identity(problem.num_unknowns) if scaling is None else scaling
+    center, radius, log = bounds.region(problem, units)
+    region = Region(jnp.asarray(center), jnp.asarray(radius), jnp.asarray(log), bounds.width)
+    return _Plan("bounded", BoundedHomotopy(fn, region), fn_args, scaling, bounds)
 
 
 @dataclasses.dataclass
@@ -286,8 +445,8 @@ def sweep(
     bar = tqdm(list(values), desc=f"sweep over {parameter}", disable=not progress)
     for i, value in enumerate(bar):
         args = make_args(value)
-        anchors = draw_anchors(
-            problem, num_anchors, jax.random.fold_in(key, i), solve_kwargs.get("anchor_box")
+        anchors = solve_anchors(
+            problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
         )
         if continuation and previous:
             seeds = np.stack([s.w for s in previous])[:num_anchors]

@@ -11,6 +11,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
+from ._results import RESULTS
+
 
 class AbstractHomotopy(eqx.Module):
     """A homotopy map rho(alpha, w; a, args) whose zero curve through (0, a) is tracked.
@@ -28,6 +30,12 @@ class AbstractHomotopy(eqx.Module):
     def target(self, w: Float[Array, " n"], a: Float[Array, " n"], args: Any) -> Float[Array, " n"]:
         """The map at alpha = 1, whose roots are the answers."""
         return self(jnp.ones((), w.dtype), w, a, args)
+
+    def answer_result(self, w: Float[Array, " n"], a: Float[Array, " n"], args: Any):
+        """The code of a verified zero w at alpha = 1: `RESULTS.successful` unless the map
+        says otherwise (a bounded map reports answers outside its region as `at_bound`)."""
+        del w, a, args
+        return RESULTS.successful
 
     def value_and_jacobian(
         self, y: Float[Array, " n1"], a: Float[Array, " n"], args: Any

@@ -284,6 +284,10 @@ class NormalFlow(eqx.Module):
         e_alpha = jnp.zeros((n1,), dtype).at[0].set(1.0)
         r, jac = homotopy.value_and_jacobian(y, a, args)
         nt = newton_and_tangent(jac, r, e_alpha, self.linear_solver)
+        # Again along the tangent just found: the rank test of an augmented matrix whose
+        # reference row is nearly in the Jacobian's row space (e_alpha, when F(a) is large)
+        # would report that, not the Jacobian's rank.
+        nt = newton_and_tangent(jac, r, nt.tangent, self.linear_solver)
         finite = jnp.all(jnp.isfinite(jac)) & jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(y))
         singular = ~(nt.rcond >= self.rank_tol)
         result = RESULTS.where(
@@ -579,9 +583,10 @@ class NormalFlow(eqx.Module):
         lam = jnp.where(crossed, jnp.ones_like(state.y[0]), state.y[0])
         residual = landing.residual
         budget = ~state.done
+        answer = homotopy.answer_result(w, a, args)
         result = RESULTS.where(
             ok,
-            RESULTS.successful,
+            answer,
             RESULTS.where(
                 crossed,
                 RESULTS.where(landing.finite, RESULTS.endgame_failed, RESULTS.nonfinite),
@@ -602,7 +607,7 @@ class NormalFlow(eqx.Module):
         return TrackResult(
             w=w,
             lam=lam,
-            success=ok,
+            success=ok & (answer == RESULTS.successful),
             result=result,
             residual=residual,
             arclength=arclength,

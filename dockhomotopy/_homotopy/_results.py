@@ -27,6 +27,10 @@ class RESULTS(eqx.Enumeration):
         "The curve crossed alpha = 1, but the end game could not land there with a "
         "residual inside the answer tolerances."
     )
+    at_bound = (
+        "Reached alpha = 1 with a verified residual of the bounded map, in the shell around "
+        "its region (a bound is active): not a root of F. See `BoundedHomotopy`."
+    )
 
 
 def result_names() -> list[str]:

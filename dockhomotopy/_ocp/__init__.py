@@ -1,5 +1,6 @@
 """The paper's Section 2: from φ, f and r_t to the residual F(w). Knows nothing of tracking."""
 
+from ._bounds import Bounds as Bounds
 from ._euler_lagrange import AbstractLagrangian as AbstractLagrangian
 from ._euler_lagrange import EulerLagrange as EulerLagrange
 from ._euler_lagrange import FunctionLagrangian as FunctionLagrangian
@@ -15,3 +16,5 @@ from ._rank import independent_problem as independent_problem
 from ._rank import terminal_rank as terminal_rank
 from ._shooting import Shooting as Shooting
 from ._trivial import TrivialDockingProblem as TrivialDockingProblem
+from ._scaling import Scaling as Scaling
+from ._scaling import characteristic_scales as characteristic_scales

@@ -11,6 +11,7 @@ from jaxtyping import Array, Bool, Float, PyTree, Scalar
 from .._robots import AbstractRobot
 from .._targets import AbstractTarget, as_target
 from ._euler_lagrange import AbstractLagrangian, EulerLagrange, SquaredSpeed, as_lagrangian
+from ._scaling import Scaling, derived_scaling
 from ._shooting import Shooting
 
 
@@ -284,6 +285,36 @@ class DockingProblem(eqx.Module):
         low = -np.ones(self.num_unknowns)
         high = np.ones(self.num_unknowns)
         low[-1], high[-1] = 0.5, 3.0
+        return low, high
+
+    def scaling(self, args: PyTree) -> Scaling:
+        """The units of the unknowns and equations, from the problem's own data.
+
+        See [`dockhomotopy.Scaling`][] and `characteristic_scales`: length from the target's
+        initial offset, speed from the target's speed, time = length / speed, cost = φ at
+        that speed. Pass the result (or a `Scaling` of your own) to `dh.solve(scaling=...)`.
+
+        **Arguments:**
+
+        - `args`: the problem parameters (concrete arrays; evaluated outside jit).
+
+        **Returns:**
+
+        A [`dockhomotopy.Scaling`][] with vectors of shape `(num_unknowns,)`.
+        """
+        return derived_scaling(self, args)
+
+    def scaled_anchor_box(self) -> tuple[Float[np.ndarray, " N"], Float[np.ndarray, " N"]]:
+        """The anchor box in scaled units: q̇(0), d, e in [−1, 1], t_f in [0.3, 1.75] (in
+        units of the time scale τ).
+
+        **Returns:**
+
+        `(low, high)`, float64 NumPy arrays of shape `(num_unknowns,)`.
+        """
+        low = -np.ones(self.num_unknowns)
+        high = np.ones(self.num_unknowns)
+        low[-1], high[-1] = 0.3, 1.75
         return low, high
 
     # ------------------------------------------------------------------ building blocks

@@ -1,0 +1,147 @@
+"""Problem 2 under scaling and the bounded homotopy (issue 11): scaled and unscaled roots,
+bounded curves, the `at_bound` code, and the paper's map kept as it was."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dockhomotopy as dh
+from dockhomotopy._solve import _plan
+
+
+@pytest.fixture(scope="module")
+def example3():
+    return dh.example3()
+
+
+def test_derived_scaling_is_the_problems_own(example3):
+    problem, args = example3
+    scaling = problem.scaling(args)
+    # Example 3: links (10, 10, 2), target velocity (10, 10): V = 10 m/s, l = 10 m, tau = 1 s,
+    # cost rate = phi at |qdot| = |v_t| = 200.
+    assert scaling.speed == pytest.approx(10.0)
+    assert scaling.length == pytest.approx(10.0)
+    assert scaling.time == pytest.approx(1.0)
+    assert scaling.cost == pytest.approx(200.0)
+    # A faster target gives proportionally larger velocity units and a shorter time unit.
+    fast = dict(args, v=2.0 * args["v"])
+    faster = problem.scaling(fast)
+    assert faster.speed == pytest.approx(20.0)
+    assert faster.time == pytest.approx(0.5)
+    np.testing.assert_allclose(np.asarray(faster.unknowns[:5]), 20.0)
+
+
+def test_scaled_residual_is_a_change_of_units(example3):
+    problem, args = example3
+    scaling = problem.scaling(args)
+    w = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, problem.num_unknowns) * 10)
+    w = w.at[-1].set(1.3)
+    scaled = scaling.scaled_residual(problem, scaling.to_scaled(w), args)
+    np.testing.assert_allclose(
+        np.asarray(scaled) * np.asarray(scaling.equations),
+        np.asarray(problem.residual(w, args)),
+        rtol=1e-13,
+        atol=1e-12,
+    )
+
+
+def test_scaling_rejects_bad_units():
+    with pytest.raises(ValueError, match="finite and > 0"):
+        dh.Scaling(jnp.array([1.0, -1.0]), jnp.ones(2))
+    with pytest.raises(ValueError, match="same length"):
+        dh.Scaling(jnp.ones(2), jnp.ones(3))
+    with pytest.raises(ValueError, match="t_min < t_max"):
+        dh.Bounds(t_min=2.0, t_max=1.0)
+
+
+def test_solve_rejects_bad_plans(example3):
+    problem, args = example3
+    with pytest.raises(ValueError, match="homotopy must be"):
+        dh.solve(problem, args, homotopy="newton")
+    with pytest.raises(ValueError, match="bounded homotopy only"):
+        dh.solve(problem, args, homotopy="fixed-point", bounds=dh.Bounds())
+    with pytest.raises(ValueError, match="unknowns"):
+        dh.solve(problem, args, scaling=dh.Scaling.identity(3))
+
+
+def _toy(root):
+    # F(w) = w - root: one root; the region is the box |w_i| <= 1.
+    region = dh.Region(jnp.zeros(2), jnp.ones(2), jnp.zeros(2, bool), width=1.0)
+    hom = dh.BoundedHomotopy(lambda w, args: w - args, region)
+    return hom, jnp.asarray(root, jnp.float64)
+
+
+def test_bound_code_when_the_root_is_outside_the_region():
+    hom, far = _toy([10.0, -10.0])
+    r = dh.track(None, jnp.array([0.2, 0.1]), far, homotopy=hom)
+    assert dh.RESULTS[r.result] == dh.RESULTS[dh.RESULTS.at_bound]
+    assert not bool(r.success)
+    # The answer is a verified zero of the bounded map, in the shell, not a root of F.
+    assert float(jnp.linalg.norm(hom.bounded_map(r.w, far))) <= 1e-10
+    sigma = float(hom.region.weight(r.w))
+    assert 0 < sigma < 1
+    assert float(jnp.linalg.norm(r.w - far)) > 1.0
+
+
+def test_interior_root_is_successful():
+    hom, near = _toy([0.5, -0.25])
+    r = dh.track(None, jnp.array([0.2, 0.1]), near, homotopy=hom)
+    assert bool(r.success)
+    np.testing.assert_allclose(np.asarray(r.w), [0.5, -0.25], atol=1e-12)
+
+
+def test_region_log_coordinate_never_reaches_zero():
+    region = dh.Region(jnp.array([0.0, 2.0]), jnp.array([1.0, 4.0]), jnp.array([False, True]))
+    assert float(region.weight(jnp.array([0.0, 2.0]))) == 0.0
+    assert float(region.weight(jnp.array([0.0, 7.9]))) == 0.0  # 2 * 4 = 8 is the edge
+    assert 0 < float(region.weight(jnp.array([0.0, 12.0]))) < 1
+    assert float(region.weight(jnp.array([0.0, 0.0]))) == 1.0
+    assert float(region.weight(jnp.array([0.0, -1.0]))) == 1.0
+
+
+def test_bounded_curve_on_example3_stays_bounded_and_ends_verified(example3):
+    problem, args = example3
+    key = jax.random.PRNGKey(0)
+    anchors = dh.solve_anchors(problem, args, 8, key)[jnp.array([0, 4])]
+    options = dh.NormalFlow(rtol=1e-5, atol=1e-5, restarts=2, max_steps=4000, record=4000)
+    report = dh.solve(problem, args, anchors=anchors, options=options, classify=False)
+    assert report.homotopy == "bounded" and report.scaling is not None
+    assert report.reached + report.at_bound == 2
+    codes = set(report.track.result_names())
+    assert codes <= {"successful", "at_bound"}
+    plan = _plan(problem, args, "auto", "auto", None)
+    curve = report.track.curve
+    for lane in range(2):
+        count = int(curve.count[lane])
+        ws = np.asarray(curve.w[lane, :count])
+        sigma = np.asarray(jax.vmap(plan.homotopy.region.weight)(jnp.asarray(ws)))
+        # Every point of the curve lies inside the outer edge of the shell.
+        assert np.all(sigma < 1.0), sigma.max()
+    for s in report.solutions:
+        assert s.residual <= 1e-10 and s.t_f > 0
+        w = jnp.asarray(s.w)
+        assert float(jnp.linalg.norm(problem.residual(w, args))) <= 1e-10
+    # Roots found in scaled units are roots of the unscaled residual, and tracking the
+    # unscaled residual from the same root with Newton (alpha = 1 from the root) stays there.
+    if report.solutions:
+        root = jnp.asarray(report.solutions[0].w)
+        again = dh.solve(
+            problem, args, anchors=root[None], homotopy="fixed-point", scaling=False,
+            classify=False,
+        )
+        assert again.reached == 1
+        np.testing.assert_allclose(again.solutions[0].w, report.solutions[0].w, rtol=1e-8)
+
+
+def test_problem1_default_is_the_papers_map_unchanged():
+    problem, args = dh.example1()
+    anchors = dh.draw_anchors(problem, 16, jax.random.PRNGKey(3))
+    report = dh.solve(problem, args, anchors=anchors, classify=False)
+    assert report.homotopy == "fixed-point" and report.scaling is None
+    direct = dh.track_batch(problem.residual, anchors, args)
+    np.testing.assert_array_equal(np.asarray(report.track.w), np.asarray(direct.w))
+    np.testing.assert_array_equal(
+        np.asarray(report.track.num_jac), np.asarray(direct.num_jac)
+    )
+    assert report.to_dict()["homotopy"] == "fixed-point"
