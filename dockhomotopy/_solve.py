@@ -218,6 +218,10 @@ def solve(
         homotopy=plan.homotopy,
     )
     r = eqx.tree_at(lambda t: t.w, r, plan.from_scaled(r.w))
+    if r.curve is not None and plan.scaling is not None:
+        y = r.curve.y
+        y = jnp.concatenate([y[..., :1], plan.from_scaled(y[..., 1:])], axis=-1)
+        r = eqx.tree_at(lambda t: t.curve.y, r, y)
     anchors = anchors_t
     norms, ends = _verify(problem, r.w, args)
     norms = np.asarray(norms)

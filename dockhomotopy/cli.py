@@ -140,7 +140,7 @@ def _timed_solve(label: str, problem, args, num_anchors: int, key, **kwargs):
         "the first run of a problem compiles its solver) ..."
     )
     start = time.perf_counter()
-    anchors = dh.draw_anchors(problem, num_anchors, key)
+    anchors = dh.solve_anchors(problem, args, num_anchors, key, **kwargs)
     report = dh.solve(problem, args, anchors=anchors, **kwargs)
     seconds = time.perf_counter() - start
     best = report.best
@@ -468,7 +468,7 @@ def _run_reproduce(ns) -> int:
     }
     # Example 3's paths are recorded (the whole step budget fits) to draw Figure 7 from the
     # same batch, rather than compiling a second, single-path tracker.
-    record = dh.NormalFlow(record=dh.NormalFlow().max_steps)
+    record = dataclasses.replace(dh.BOUNDED_OPTIONS, record=dh.BOUNDED_OPTIONS.max_steps)
     for stage, case in enumerate(cases.values(), start=1):
         _log(f"[{stage}/{stages}] {case.paper.label}")
         kwargs = {"options": record} if case.paper is _paper.EXAMPLE3 else {}
