@@ -17,11 +17,11 @@ from ._examples import example3 as example3
 from ._examples import weighted_example as weighted_example
 from ._homotopy._batch import track_batch as track_batch
 from ._homotopy._maps import AbstractHomotopy as AbstractHomotopy
-from ._homotopy._region import BoundedHomotopy as BoundedHomotopy
-from ._homotopy._region import Region as Region
 from ._homotopy._maps import CustomHomotopy as CustomHomotopy
 from ._homotopy._maps import FixedPointHomotopy as FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow as NormalFlow
+from ._homotopy._region import BoundedHomotopy as BoundedHomotopy
+from ._homotopy._region import Region as Region
 from ._homotopy._results import RESULTS as RESULTS
 from ._homotopy._results import Curve as Curve
 from ._homotopy._results import TrackResult as TrackResult
@@ -39,11 +39,11 @@ from ._ocp import Scaling as Scaling
 from ._ocp import Shooting as Shooting
 from ._ocp import SquaredSpeed as SquaredSpeed
 from ._ocp import TerminalRank as TerminalRank
-from ._ocp import characteristic_scales as characteristic_scales
 from ._ocp import Trajectory as Trajectory
 from ._ocp import TrivialDockingProblem as TrivialDockingProblem
 from ._ocp import Unknowns as Unknowns
 from ._ocp import WeightedSpeed as WeightedSpeed
+from ._ocp import characteristic_scales as characteristic_scales
 from ._ocp import independent_problem as independent_problem
 from ._ocp import link_cosine_mass as link_cosine_mass
 from ._ocp import terminal_rank as terminal_rank

@@ -329,14 +329,14 @@ def _plan(problem, args, homotopy, scaling, bounds) -> _Plan:
     # Which map is tracked, in which units: checked before any work starts.
     kind = getattr(problem, "kind", 1)
     if homotopy not in ("auto", "fixed-point", "bounded"):
-        raise ValueError(
-            f"homotopy must be 'auto', 'fixed-point' or 'bounded', got {homotopy!r}"
-        )
+        raise ValueError(f"homotopy must be 'auto', 'fixed-point' or 'bounded', got {homotopy!r}")
     if homotopy == "auto":
         homotopy = "bounded" if kind == 2 else "fixed-point"
     if isinstance(scaling, str):
         if scaling != "auto":
-            raise ValueError(f"scaling must be a Scaling, True, False, None or 'auto', got {scaling!r}")
+            raise ValueError(
+                f"scaling must be a Scaling, True, False, None or 'auto', got {scaling!r}"
+            )
         scaling = kind == 2
     if scaling is True:
         if not hasattr(problem, "scaling"):
@@ -348,8 +348,7 @@ def _plan(problem, args, homotopy, scaling, bounds) -> _Plan:
         raise TypeError(f"scaling must be a Scaling, True, False or None, got {type(scaling)}")
     if scaling is not None and scaling.unknowns.shape != (problem.num_unknowns,):
         raise ValueError(
-            f"scaling has {scaling.unknowns.shape[0]} unknowns, the problem "
-            f"{problem.num_unknowns}"
+            f"scaling has {scaling.unknowns.shape[0]} unknowns, the problem {problem.num_unknowns}"
         )
     if bounds is not None and not isinstance(bounds, Bounds):
         raise TypeError(f"bounds must be a Bounds, got {type(bounds)}")

@@ -127,7 +127,11 @@ def test_bounded_curve_on_example3_stays_bounded_and_ends_verified(example3):
     if report.solutions:
         root = jnp.asarray(report.solutions[0].w)
         again = dh.solve(
-            problem, args, anchors=root[None], homotopy="fixed-point", scaling=False,
+            problem,
+            args,
+            anchors=root[None],
+            homotopy="fixed-point",
+            scaling=False,
             classify=False,
         )
         assert again.reached == 1
@@ -141,7 +145,5 @@ def test_problem1_default_is_the_papers_map_unchanged():
     assert report.homotopy == "fixed-point" and report.scaling is None
     direct = dh.track_batch(problem.residual, anchors, args)
     np.testing.assert_array_equal(np.asarray(report.track.w), np.asarray(direct.w))
-    np.testing.assert_array_equal(
-        np.asarray(report.track.num_jac), np.asarray(direct.num_jac)
-    )
+    np.testing.assert_array_equal(np.asarray(report.track.num_jac), np.asarray(direct.num_jac))
     assert report.to_dict()["homotopy"] == "fixed-point"

@@ -31,6 +31,19 @@ class NewtonTangent(eqx.Module):
     step: Float[Array, " n1"]
     tangent: Float[Array, " n1"]
     rcond: Float[Array, ""]
+    # sign(det [A; tangent^T]): constant along a regular zero curve, so a change of sign
+    # between accepted points means the tangent was oriented backwards (0: singular).
+    orientation: Float[Array, ""]
+
+
+def _parity(order) -> Float[Array, ""]:
+    # The sign (+1 or -1) of the permutation listing the rows `order` (a list of integer
+    # scalars of static length), by counting inversions.
+    inversions = jnp.zeros((), jnp.int32)
+    for i in range(len(order)):
+        for j in range(i + 1, len(order)):
+            inversions = inversions + (order[i] > order[j]).astype(jnp.int32)
+    return 1.0 - 2.0 * (inversions % 2).astype(jnp.float64)
 
 
 def _pivot_ratio(diagonal: Float[Array, " N"]) -> Float[Array, ""]:
@@ -39,14 +52,20 @@ def _pivot_ratio(diagonal: Float[Array, " N"]) -> Float[Array, ""]:
     return jnp.min(pivots) / jnp.maximum(jnp.max(pivots), jnp.finfo(diagonal.dtype).tiny)
 
 
+def _lu(m, b):
+    lu, piv = jsl.lu_factor(m)
+    swaps = jnp.sum(piv != jnp.arange(piv.shape[0]))
+    parity = 1.0 - 2.0 * (swaps % 2).astype(m.dtype)
+    return jsl.lu_solve((lu, piv), b), jnp.diagonal(lu), parity
+
+
 def lu_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
     """Solves m x = b by LU with partial pivoting (LAPACK's getrf/getrs on the CPU).
 
     **Returns:** `(x, rcond)` where `rcond` = min |pivot| / max |pivot| (0 when singular).
     """
-    lu, piv = jsl.lu_factor(m)
-    x = jsl.lu_solve((lu, piv), b)
-    return x, _pivot_ratio(jnp.diagonal(lu))
+    x, pivots, _ = _lu(m, b)
+    return x, _pivot_ratio(pivots)
 
 
 def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
@@ -60,6 +79,13 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
 
     **Returns:** `(x, rcond)` as for `lu_solve`.
     """
+    x, pivots, _ = _gauss_jordan(m, b)
+    return x, _pivot_ratio(pivots)
+
+
+def _gauss_jordan(m, b):
+    # `gauss_solve`, returning the pivots (column by column) instead of their ratio, and the
+    # parity of the pivot rows' order (det m = parity * prod(pivots)).
     size = m.shape[0]
     rest = jnp.concatenate([m, b], axis=1)  # columns k.. of the augmented matrix
     rows = jnp.arange(size)
@@ -78,7 +104,7 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
         pivots.append(pivot)
     pivots = jnp.stack(pivots)
     x = rest[jnp.stack(chosen)] / pivots[:, None]
-    return x, _pivot_ratio(pivots)
+    return x, pivots, _parity(chosen)
 
 
 # Largest system "auto" eliminates with `gauss_solve` (unrolled: compile time grows with it).
@@ -86,8 +112,8 @@ GAUSS_MAX_SIZE = 24
 
 METHODS = ("auto", "gauss", "lu", "qr")
 
-# The methods that eliminate a square system, and their solvers.
-_ELIMINATION = {"gauss": gauss_solve, "lu": lu_solve}
+# The methods that eliminate a square system: `(x, pivots, parity)`, pivots column by column.
+_ELIMINATION = {"gauss": _gauss_jordan, "lu": _lu}
 
 
 def resolve(method: str, size: int) -> str:
@@ -102,23 +128,45 @@ def _newton_tangent_elimination(jac, r, t_ref, solve):
     m = jnp.concatenate([jac, t_ref[None, :]], axis=0)
     rhs = jnp.zeros((n + 1, 2), jac.dtype)
     rhs = rhs.at[:n, 0].set(r).at[n, 1].set(1.0)
-    x, rcond = solve(m, rhs)
+    x, pivots, parity = solve(m, rhs)
+    # Partial pivoting eliminates the alpha column first, from every row. Its pivot is as
+    # large as the point's scale (the column is F(w) - (w - a)) and says nothing of rank
+    # unless it is 0; the pivots after it are those of the rest of the matrix with alpha
+    # eliminated, and their ratio does not change with the units of alpha or the anchor.
+    rcond = jnp.where(pivots[0] != 0, _pivot_ratio(pivots[1:]), 0.0)
     t = x[:, 1]
     t = t / jnp.linalg.norm(t)  # t . t_ref = 1/||x|| > 0: orientation is kept by construction
     step = x[:, 0]
     step = step - jnp.dot(step, t) * t
-    return NewtonTangent(step, t, rcond)
+    # det [A; t^T] has the sign of det [A; t_ref^T] = parity * prod(pivots): t is the null
+    # vector c of A (its cofactor vector) divided by t_ref . c.
+    orientation = parity * jnp.prod(jnp.sign(pivots))
+    return NewtonTangent(step, t, rcond, orientation)
+
+
+def _power_of_two_reciprocal(x):
+    # 2^-e with 2^(e-1) <= x < 2^e (1 where x is 0 or not finite): exact to scale by.
+    ok = (x > 0) & jnp.isfinite(x)
+    _, e = jnp.frexp(jnp.where(ok, x, 1.0))
+    return jnp.where(ok, jnp.ldexp(jnp.ones_like(x), jnp.clip(-e, -1000, 1000)), 1.0)
 
 
 def _newton_tangent_qr(jac, r, t_ref):
+    # diag(R) of jac^T changes with the units of the unknowns and of alpha, as elimination
+    # pivots after the first do not: so the QR is of jac with its columns scaled to a
+    # largest entry in [0.5, 1), and its null vector and solution are scaled back.
     n = jac.shape[0]
-    q, rr = jnp.linalg.qr(jac.T, mode="complete")
+    col = _power_of_two_reciprocal(jnp.max(jnp.abs(jac), axis=0))
+    q, rr = jnp.linalg.qr((jac * col[None, :]).T, mode="complete")
     r1 = rr[:n, :]
-    t = q[:, n]
+    t = col * q[:, n]
+    t = t / jnp.linalg.norm(t)
     t = jnp.where(jnp.dot(t, t_ref) < 0, -t, t)
-    step = q[:, :n] @ jsl.solve_triangular(r1.T, r, lower=True)
+    particular = col * (q[:, :n] @ jsl.solve_triangular(r1.T, r, lower=True))
+    step = particular - jnp.dot(particular, t) * t  # the minimum-norm solution
     rcond = _pivot_ratio(jnp.diagonal(r1))
-    return NewtonTangent(step, t, rcond)
+    orientation = jnp.sign(jnp.linalg.det(jnp.concatenate([jac, t[None, :]], axis=0)))
+    return NewtonTangent(step, t, rcond, orientation)
 
 
 def newton_and_tangent(
@@ -134,7 +182,10 @@ def newton_and_tangent(
     - `method`: one of `METHODS`.
 
     **Returns:** a `NewtonTangent` with `step` (n+1), `tangent` (n+1) and `rcond`, a cheap
-    estimate of how far the factorised matrix is from singular.
+    estimate of how far the factorised matrix is from singular, which does not change with
+    the units of alpha (so with the size of the anchor: `w - 1` from 1e10 (1, 1) had a
+    ratio of 1e-20 when the alpha pivot counted). It does change with the relative size of
+    the equations and of the unknowns: scale them (with "qr", only of the equations).
     """
     method = resolve(method, jac.shape[1])
     if method in _ELIMINATION:
@@ -146,8 +197,8 @@ def square_solve(jac: Float[Array, "n n"], r: Float[Array, " n"], method: str):
     """Newton step of a square system. **Returns:** `(step, rcond)`."""
     method = resolve(method, jac.shape[0])
     if method in _ELIMINATION:
-        x, rcond = _ELIMINATION[method](jac, r[:, None])
-        return x[:, 0], rcond
+        x, pivots, _ = _ELIMINATION[method](jac, r[:, None])
+        return x[:, 0], _pivot_ratio(pivots)
     q, rr = jnp.linalg.qr(jac)
     step = jsl.solve_triangular(rr, q.T @ r, lower=False)
     return step, _pivot_ratio(jnp.diagonal(rr))

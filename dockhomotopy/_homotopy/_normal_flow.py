@@ -5,7 +5,10 @@ first step), then minimum-norm Newton corrector iterations, each of which factor
 n x (n+1) Jacobian once and gets from it both the Newton step and the unit tangent. Step
 sizes follow HOMPACK's ideal contraction / residual / distance ratios; a failed corrector
 halves the step. The tangent's orientation is carried by continuity, so alpha may decrease
-and increase freely along the curve.
+and increase freely along the curve, and checked by the sign of det [A; t^T], which is
+constant along a regular curve: a step after which continuity would point the tangent
+backwards (a turn sharper than a right angle within one step) is rejected and halved, where
+continuity alone would track the curve back to its start and end it `lost`.
 
 The solver follows the optimistix loop: `init`, `step`, `terminate`, `postprocess`. One
 `step` is one corrector iteration (one Jacobian): the state carries the corrector in
@@ -68,6 +71,7 @@ class _Outcome(eqx.Module):
     """What one corrector iteration found, for deciding the attempt in the same step."""
 
     tangent: Float[Array, " n1"]
+    orientation: Float[Array, ""]
     converged: Bool[Array, ""]
     failed: Bool[Array, ""]
     failure: RESULTS
@@ -91,6 +95,7 @@ class NormalFlowState(eqx.Module):
     crossed: Bool[Array, ""]
     result: RESULTS
     restarts: Int[Array, ""]
+    orientation: Float[Array, ""]
     num_steps: Int[Array, ""]
     num_rejected: Int[Array, ""]
     num_jac: Int[Array, ""]
@@ -319,6 +324,7 @@ class NormalFlow(eqx.Module):
             crossed=jnp.array(False),
             result=result,
             restarts=izero,
+            orientation=jnp.where(finite, nt.orientation, 0.0),
             num_steps=izero,
             num_rejected=izero,
             num_jac=jnp.ones((), jnp.int32),
@@ -374,7 +380,7 @@ class NormalFlow(eqx.Module):
             r0=jnp.where(first, rn, c.r0),
             r1=jnp.where(second, rn, c.r1),
         )
-        return corrector, _Outcome(nt.tangent, converged, failed, failure)
+        return corrector, _Outcome(nt.tangent, nt.orientation, converged, failed, failure)
 
     def _next_step_size(self, state, c, z0):
         h = state.h
@@ -438,6 +444,10 @@ class NormalFlow(eqx.Module):
 
         cos_turn = jnp.dot(outcome.tangent, state.yp)
         turn_ok = cos_turn >= math.cos(self.max_turn)
+        # A tangent oriented by continuity runs backwards after a turn sharper than a right
+        # angle within one step (t . t_prev > 0 holds by construction, so `max_turn` cannot
+        # see it); the sign of det [A; t^T] can: reject the step, as for a sharp turn.
+        turn_ok = turn_ok & (outcome.orientation == state.orientation)
         accept = outcome.converged & turn_ok
         (accept,) = materialise(accept)
 
@@ -505,6 +515,7 @@ class NormalFlow(eqx.Module):
             crossed=crossed,
             result=result,
             restarts=state.restarts + restart.astype(jnp.int32),
+            orientation=state.orientation,
             num_steps=state.num_steps + accept.astype(jnp.int32),
             num_rejected=state.num_rejected + (~accept).astype(jnp.int32),
             num_jac=state.num_jac + 1,

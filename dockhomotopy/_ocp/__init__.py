@@ -14,7 +14,7 @@ from ._problem import Unknowns as Unknowns
 from ._rank import TerminalRank as TerminalRank
 from ._rank import independent_problem as independent_problem
 from ._rank import terminal_rank as terminal_rank
-from ._shooting import Shooting as Shooting
-from ._trivial import TrivialDockingProblem as TrivialDockingProblem
 from ._scaling import Scaling as Scaling
 from ._scaling import characteristic_scales as characteristic_scales
+from ._shooting import Shooting as Shooting
+from ._trivial import TrivialDockingProblem as TrivialDockingProblem

@@ -74,8 +74,10 @@ class Bounds(eqx.Module):
         lo, hi = self.t_min * time / tau, self.t_max * time / tau
         center = np.zeros(num)
         radius = np.full(num, float(self.multiplier))
-        radius[:n] = self.speed * (scaling.speed if np.isfinite(scaling.speed) else 1.0) / (
-            np.asarray(scaling.unknowns)[:n]
+        radius[:n] = (
+            self.speed
+            * (scaling.speed if np.isfinite(scaling.speed) else 1.0)
+            / (np.asarray(scaling.unknowns)[:n])
         )
         center[-1] = np.sqrt(lo * hi)
         radius[-1] = np.sqrt(hi / lo)

@@ -81,3 +81,22 @@ def test_auto_picks_elimination_for_small_systems():
     assert resolve("auto", GAUSS_MAX_SIZE) == "gauss"
     assert resolve("auto", GAUSS_MAX_SIZE + 1) == "lu"
     assert resolve("qr", 5) == "qr"
+
+
+@pytest.mark.parametrize("method", ["gauss", "lu", "qr"])
+def test_orientation_is_the_sign_of_the_augmented_determinant(method):
+    # sign(det [A; t^T]) for the tangent t returned: flipping the reference flips t and so
+    # the sign, which is how the tracker tells a tangent oriented backwards.
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        jac = jnp.asarray(rng.normal(size=(6, 7)))
+        r = jnp.asarray(rng.normal(size=6))
+        t_ref = jnp.asarray(rng.normal(size=7))
+        for ref in (t_ref, -t_ref):
+            nt = newton_and_tangent(jac, r, ref, method)
+            expected = np.sign(np.linalg.det(np.vstack([np.asarray(jac), np.asarray(nt.tangent)])))
+            assert float(nt.orientation) == expected
+        flipped = newton_and_tangent(jac, r, -t_ref, method)
+        assert float(flipped.orientation) == -float(
+            newton_and_tangent(jac, r, t_ref, method).orientation
+        )
