@@ -91,10 +91,38 @@ def advance(solver, homotopy, anchors, args, states, queue, count, width, chunk,
     return states
 
 
+# Failed landings are landed again this many lanes at a time.
+_RELAND_WIDTH = 8
+
+
+def _land_again(solver, hom, anchors, args, states, landings):
+    # Under vmap a second end game for every lane would cost every lane the longest one;
+    # the failed lanes (few: none in 32768 Brown n = 10 paths) are gathered instead.
+    todo = ~jax.vmap(solver.landed)(states, landings) & states.crossed
+    width = min(_RELAND_WIDTH, anchors.shape[0])
+
+    def body(carry):
+        landings, todo = carry
+        # The first `width` lanes still to do; short of that many, the first one repeats
+        # (it is landed and written back twice, identically).
+        lanes = jnp.nonzero(todo, size=width, fill_value=jnp.argmax(todo))[0]
+        again = jax.vmap(lambda a, st, ld: solver.land_again(hom, a, args, st, ld))(
+            anchors[lanes], _take(states, lanes), _take(landings, lanes)
+        )
+        return _put(landings, lanes, again), todo.at[lanes].set(False)
+
+    landings, _ = jax.lax.while_loop(lambda c: jnp.any(c[1]), body, (landings, todo))
+    return landings
+
+
 def finish(solver, homotopy, anchors, args, states) -> TrackResult:
     """The end game and verified results of every lane, with IFT derivatives."""
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
-    results = jax.vmap(lambda a, st: solver.postprocess(hom, a, args_nd, st))(anchors, states)
+    landings = jax.vmap(lambda a, st: solver.land(hom, a, args_nd, st))(anchors, states)
+    landings = _land_again(solver, hom, anchors, args_nd, states, landings)
+    results = jax.vmap(lambda a, st, ld: solver.postprocess(hom, a, args_nd, st, ld))(
+        anchors, states, landings
+    )
     return jax.vmap(lambda r, a: with_implicit_derivative(r, homotopy, a, args))(results, anchors)
 
 

@@ -29,7 +29,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .._xla import materialise
-from ._endgame import land_on_one
+from ._endgame import Landing, land_on_one
 from ._interpolation import hermite
 from ._linalg import METHODS, newton_and_tangent
 from ._maps import AbstractHomotopy
@@ -106,6 +106,9 @@ class NormalFlowState(eqx.Module):
 
 
 CORRECTOR_TESTS = ("step", "estimate")
+
+# A failed landing is tried again with this many more chord iterations (see `NormalFlow`).
+RETRY_CHORDS = 3
 
 # The counters inside the compiled loop are int32: an integer option must fit one.
 INT32_MAX = 2**31 - 1
@@ -189,6 +192,17 @@ class NormalFlow(eqx.Module):
         `vmap` every lane pays for the most any lane takes: 0, 1 and 3 landed the same
         paths on the same roots on Examples 1-3 and the weighted problems (256-1024
         anchors each), and 0 made a whole Example 1 run about 14% faster than 1.
+
+    A path lands when the residual at alpha = 1, evaluated afresh, is within
+    `residual_tol`, whether or not Newton's last step was within the answer tolerances
+    (on Brown's function, n = 10, roots at residual 3e-13 were called `endgame_failed`
+    because the 8th Newton step was the one that landed). A landing that fails is tried
+    once more with `RETRY_CHORDS` more chord iterations and twice `endgame_iters`, and the
+    better of the two is kept; in a batch only the failed lanes are landed again. (Before
+    the tracker checked the tangent's orientation, 29 of 32768 Brown n = 10 paths from
+    U[-0.1, 0.1]^10 ended `endgame_failed`, 12 of them on a root; the second try landed
+    all 29. With the orientation check, 0 of 32768 needed it, from U[-0.1, 0.1]^10,
+    U[-0.5, 0.5]^10 and U[-1, 1]^10.)
     """
 
     rtol: float = _number(1e-4)
@@ -567,11 +581,17 @@ class NormalFlow(eqx.Module):
             ),
         )
 
-    def postprocess(
-        self, homotopy: AbstractHomotopy, a: Float[Array, " n"], args: Any, state: NormalFlowState
-    ) -> TrackResult:
-        """The end game on paths that crossed alpha = 1, then the verified result."""
-        landing = land_on_one(
+    def land(
+        self,
+        homotopy: AbstractHomotopy,
+        a: Float[Array, " n"],
+        args: Any,
+        state: NormalFlowState,
+        *,
+        again: bool = False,
+    ) -> Landing:
+        """The end game of a path that crossed alpha = 1 (`again`: the second try)."""
+        return land_on_one(
             homotopy,
             a,
             args,
@@ -584,12 +604,52 @@ class NormalFlow(eqx.Module):
             yp1=state.yp,
             rtol=self.answer_rtol,
             atol=self.answer_atol,
-            max_iters=self.endgame_iters,
-            chord_iters=self.endgame_chords,
+            max_iters=self.endgame_iters * (2 if again else 1),
+            chord_iters=self.endgame_chords + (RETRY_CHORDS if again else 0),
             method=self.linear_solver,
         )
+
+    def landed(self, state: NormalFlowState, landing: Landing) -> Bool[Array, ""]:
+        """Whether the path crossed alpha = 1 and landed: a finite fresh residual there
+        within `residual_tol`."""
+        return state.crossed & landing.finite & (landing.residual <= self.residual_tol)
+
+    def land_again(
+        self,
+        homotopy: AbstractHomotopy,
+        a: Float[Array, " n"],
+        args: Any,
+        state: NormalFlowState,
+        landing: Landing,
+    ) -> Landing:
+        """The second try of a failed landing; the one with the smaller residual is kept."""
+        second = self.land(homotopy, a, args, state, again=True)
+        better = second.residual < landing.residual
+        best = jax.tree_util.tree_map(lambda x, y: jnp.where(better, x, y), second, landing)
+        return eqx.tree_at(lambda ld: ld.num_jac, best, landing.num_jac + second.num_jac)
+
+    def postprocess(
+        self,
+        homotopy: AbstractHomotopy,
+        a: Float[Array, " n"],
+        args: Any,
+        state: NormalFlowState,
+        landing: Landing | None = None,
+    ) -> TrackResult:
+        """The end game on paths that crossed alpha = 1, then the verified result.
+
+        `landing`, when given, is the end game already played (`land`, then `land_again`
+        where it failed: a batch lands its failed lanes again on their own).
+        """
+        if landing is None:
+            landing = self.land(homotopy, a, args, state)
+            landing = jax.lax.cond(
+                state.crossed & ~self.landed(state, landing),
+                lambda: self.land_again(homotopy, a, args, state, landing),
+                lambda: landing,
+            )
         crossed = state.crossed
-        ok = crossed & landing.converged & (landing.residual <= self.residual_tol)
+        ok = self.landed(state, landing)
         w = landing.w
         lam = jnp.where(crossed, jnp.ones_like(state.y[0]), state.y[0])
         residual = landing.residual

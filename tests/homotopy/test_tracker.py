@@ -71,6 +71,41 @@ def test_brown_50_within_twice_hompack90():
     assert int(r.num_jac) <= 2 * 45
 
 
+# Brown's function, n = 10: anchor 3410 of 32768 drawn from U[-0.5, 0.5]^10 with PRNGKey(0).
+# The end game's 8th and last Newton step is the one that lands on the root (1, ..., 1), at
+# residual 3e-13, so the step test never passed and the path was called `endgame_failed`.
+BROWN10_LANDED_ON_LAST_STEP = [
+    -0.4307831883247464, 0.11181175498786344, -0.2718582349515666, -0.1250522314831648,
+    0.27481864293621183, 0.11727754408115842, 0.02562720853540723, 0.34737455071337897,
+    0.09793658365073954, 0.25492578322337844,
+]  # fmt: skip
+
+
+def test_a_landing_whose_fresh_residual_passes_is_a_success():
+    r = dh.track(brown, jnp.asarray(BROWN10_LANDED_ON_LAST_STEP))
+    assert r.result == dh.RESULTS.successful and bool(r.success)
+    assert float(r.residual) <= 1e-10
+    np.testing.assert_allclose(np.asarray(r.w), np.ones(10), atol=1e-12)
+
+
+def test_a_failed_landing_is_tried_again():
+    # One Newton iteration at alpha = 1 stops at residual 1e-6 (it was `endgame_failed`);
+    # the second try, with chord iterations on the curve first, lands. In a batch the
+    # failed lanes are landed again on their own: the same result, lane by lane.
+    opts = dh.NormalFlow(endgame_iters=1)
+    single = dh.track(brown, jnp.zeros(5), options=opts)
+    assert single.result == dh.RESULTS.successful and float(single.residual) <= 1e-10
+    np.testing.assert_allclose(np.asarray(single.w), np.ones(5), atol=1e-10)
+    anchors = jax.random.uniform(jax.random.PRNGKey(1), (20, 5), minval=-1, maxval=1)
+    anchors = anchors.at[0].set(0.0)
+    batch = dh.track_batch(brown, anchors, options=opts, width=8)
+    assert batch.counts()["successful"] == 20
+    for i in (0, 7, 19):
+        one = single if i == 0 else dh.track(brown, anchors[i], options=opts)
+        np.testing.assert_allclose(np.asarray(batch.w[i]), np.asarray(one.w), atol=1e-12)
+        assert int(batch.num_jac[i]) == int(one.num_jac)
+
+
 def cubic(x, args):
     # (x - 1)(x - 2)(x - 3) - 0.5: one real root near 3.19, and a hump that folds the curve.
     return x**3 - 6 * x**2 + 11 * x - 6.5
