@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from ._fresh import FreshMap
 from ._implicit import stop_gradient_arrays
 from ._linalg import resolve
 from ._maps import AbstractHomotopy
@@ -266,6 +267,7 @@ def track_batch(
     width: int = 64,
     chunk: int = 8,
     devices=None,
+    fresh: bool = True,
 ) -> TrackResult:
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
@@ -274,7 +276,8 @@ def track_batch(
 
     **Arguments:**
 
-    - `fn`, `args`, `options`, `homotopy`: as for `track`.
+    - `fn`, `args`, `options`, `homotopy`, `fresh`: as for `track` (the map is traced
+        afresh once per call, and every path is verified with that trace).
     - `anchors`: `Float[Array, "N n"]`, one anchor per row.
     - `width`: how many paths advance side by side (lanes of the vectorised step).
     - `chunk`: steps each lane takes between refills of finished lanes.
@@ -287,6 +290,8 @@ def track_batch(
 
     A `TrackResult` whose fields have a leading axis N, in the order of `anchors`.
     """
+    if not isinstance(fresh, bool):
+        raise ValueError(f"`fresh` must be True or False, got {fresh!r}")
     width, chunk = _pool_size("width", width), _pool_size("chunk", chunk)
     solver, hom, anchors = prepare(fn, anchors, args, options, homotopy, 2, "anchors")
     devices = tuple(jax.devices() if devices is None else devices)
@@ -294,11 +299,16 @@ def track_batch(
     traced = any(
         isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
     )
+    now = FreshMap(hom, anchors.shape[1], args) if fresh else None
+    pinned = now.pin(hom) if fresh else hom
     # Under jit or grad the host cannot look at the lanes between pools: single pools.
     if len(devices) <= 1:
         if traced:
-            return _run_pool_jit(solver, hom, anchors, args, width, chunk)
-        return run_tiers(solver, hom, anchors, args, width, chunk)
-    if traced:
-        return _sharded(solver, hom, anchors, args, width, chunk, devices)
-    return _per_device(solver, hom, anchors, args, width, chunk, devices)
+            result = _run_pool_jit(solver, pinned, anchors, args, width, chunk)
+        else:
+            result = run_tiers(solver, pinned, anchors, args, width, chunk)
+    elif traced:
+        result = _sharded(solver, pinned, anchors, args, width, chunk, devices)
+    else:
+        result = _per_device(solver, pinned, anchors, args, width, chunk, devices)
+    return now.verify(result, anchors, solver.residual_tol) if fresh else result

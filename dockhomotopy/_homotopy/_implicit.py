@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
+import jax.extend as jex
 import jax.numpy as jnp
+from jax.interpreters import ad, batching, mlir
 
 
 def stop_gradient_arrays(tree):
@@ -74,6 +76,54 @@ def forward_differentiable(fn):
         return out, tangent
 
     return wrapped
+
+
+def _nan_unless(t, ok):
+    return jnp.where(ok, t, jnp.where(t == 0, jnp.zeros_like(t), jnp.nan))
+
+
+# t -> t where ok, NaN where not (0 stays 0): a diagonal linear map that is its own
+# transpose. As a primitive, so that jax.grad transposes it into the same map: a product
+# by NaN would also turn the zero cotangents of lanes a user masked out into NaN.
+_nan_unless_p = jex.core.Primitive("nan_unless")
+_nan_unless_p.def_impl(_nan_unless)
+_nan_unless_p.def_abstract_eval(lambda t, ok: t)
+mlir.register_lowering(_nan_unless_p, mlir.lower_fun(_nan_unless, multiple_results=False))
+ad.primitive_jvps[_nan_unless_p] = lambda primals, tangents: (
+    _nan_unless_p.bind(*primals),
+    _nan_unless_p.bind(ad.instantiate_zeros(tangents[0]), primals[1]),
+)
+ad.primitive_transposes[_nan_unless_p] = lambda ct, t, ok: [
+    _nan_unless_p.bind(ad.instantiate_zeros(ct), ok),
+    None,
+]
+
+
+def _nan_unless_batched(args, dims):
+    size = next(x.shape[d] for x, d in zip(args, dims) if d is not None)
+    t, ok = (batching.bdim_at_front(x, d, size) for x, d in zip(args, dims))
+    return _nan_unless_p.bind(t, ok), 0
+
+
+batching.primitive_batchers[_nan_unless_p] = _nan_unless_batched
+
+
+@jax.custom_jvp
+def nan_tangent_unless(w, ok):
+    """`w` unchanged; its derivatives are NaN where `ok` (one flag per row of `w`) is
+    False. A path that did not succeed has no root to differentiate: as optimistix does for
+    a failed solve, its derivative is NaN rather than the implicit function theorem's
+    answer at whatever point the path stopped. A lane whose derivative is not asked for
+    (masked out with `jnp.where`, or not used) leaves the others' finite."""
+    del ok
+    return w
+
+
+@nan_tangent_unless.defjvp
+def _nan_tangent_unless_jvp(primals, tangents):
+    w, ok = primals
+    t_w, _ = tangents
+    return w, _nan_unless_p.bind(t_w, jnp.broadcast_to(ok[..., None], t_w.shape))
 
 
 @eqx.filter_custom_jvp

@@ -31,6 +31,11 @@ class RESULTS(eqx.Enumeration):
         "Reached alpha = 1 with a verified residual of the bounded map, in the shell around "
         "its region (a bound is active): not a root of F. See `BoundedHomotopy`."
     )
+    stale_map = (
+        "The compiled tracker landed on a root, but the map traced afresh, outside the "
+        "compiled program, is not within `residual_tol` there: the map changed while it "
+        "ran or is not deterministic (pass values that change in `args`)."
+    )
 
 
 def result_names() -> list[str]:

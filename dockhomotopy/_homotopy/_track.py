@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from ._implicit import implicit_root, stop_gradient_arrays
+from ._fresh import FreshMap
+from ._implicit import implicit_root, nan_tangent_unless, stop_gradient_arrays
 from ._maps import AbstractHomotopy, FixedPointHomotopy
 from ._normal_flow import NormalFlow
 from ._results import TrackResult
@@ -157,7 +158,7 @@ def run_one(solver: NormalFlow, homotopy: AbstractHomotopy, a: Array, args: Any)
 
 def with_implicit_derivative(result: TrackResult, homotopy, a, args) -> TrackResult:
     w = implicit_root(jax.lax.stop_gradient(result.w), a, args, homotopy=homotopy)
-    return eqx.tree_at(lambda r: r.w, result, w)
+    return eqx.tree_at(lambda r: r.w, result, nan_tangent_unless(w, result.success))
 
 
 _run_one_jit = eqx.filter_jit(run_one)
@@ -170,6 +171,7 @@ def track(
     *,
     options: NormalFlow | dict | None = None,
     homotopy: AbstractHomotopy | None = None,
+    fresh: bool = True,
 ) -> TrackResult:
     """Solves F(w) = 0 by tracking the zero curve of the homotopy map from (0, a) to alpha = 1.
 
@@ -179,7 +181,19 @@ def track(
 
     Works under `jax.jit` and `jax.vmap`; one compilation serves every anchor and every value
     of `args` with the same shapes. The answer `w` can be differentiated with respect to
-    `args` (implicit function theorem at the root).
+    `args` (implicit function theorem at the root); where the path did not succeed, the
+    derivative is NaN.
+
+    **Verified** (`success`, `RESULTS.successful`) means: the path reached alpha = 1 and the
+    map, as your code evaluates it now, is within `residual_tol` at `w`. The map is traced
+    afresh at every call, outside the cached compiled tracker, and `residual` is that
+    trace's ||F(w)||. A value the map reads from Python (a global, a variable it closes
+    over) is a constant of a compiled program; when it has changed, the map traces
+    differently and gets a program of its own. A map whose answer changes while it runs
+    (or that is not deterministic) can still disagree with its own check: such a path is
+    `RESULTS.stale_map`, never a success. Values that change belong in `args`: they never
+    cost a compilation. (The fresh trace costs one run of the map's Python per call, about
+    20 ms for the paper's Example 1.)
 
     **Arguments:**
 
@@ -189,6 +203,11 @@ def track(
     - `options`: a `NormalFlow` (or a dict of its fields) holding the tracking options.
     - `homotopy`: another map to track instead, e.g. `CustomHomotopy(rho)` with
         `rho(alpha, w, args)`; then `fn` may be None.
+    - `fresh`: trace the map afresh at this call and verify with that trace (the
+        default; see above). False skips both, saving about 20 ms a call on Example 1
+        (a 1024-anchor batch: about 72 against 50 ms on one core): then a map that reads
+        Python values which changed since it was compiled is tracked, and verified, as
+        it was then. Safe when everything that changes comes in `args`.
 
     **Returns:**
 
@@ -199,5 +218,11 @@ def track(
     not finite, a map whose output has the wrong shape or dtype, or nonsensical options.
     Failures along the curve never raise: they come back as `result` codes.
     """
+    if not isinstance(fresh, bool):
+        raise ValueError(f"`fresh` must be True or False, got {fresh!r}")
     solver, hom, a = prepare(fn, a, args, options, homotopy, 1, "a")
-    return _run_one_jit(solver, hom, a, args)
+    if not fresh:
+        return _run_one_jit(solver, hom, a, args)
+    now = FreshMap(hom, a.shape[-1], args)
+    result = _run_one_jit(solver, now.pin(hom), a, args)
+    return now.verify(result, a, solver.residual_tol)

@@ -275,6 +275,117 @@ def test_differentiates_by_implicit_function_theorem():
     np.testing.assert_allclose(float(gb), 2.0 / (3 * float(w) ** 2 + 1), rtol=1e-10)
 
 
+# Read by `_reads_a_global` at trace time, as the example did.
+_C = 0.5
+
+
+def _reads_a_global(w, args):
+    return w**3 - _C
+
+
+def test_a_changed_global_is_not_answered_from_the_old_program():
+    # The cached program baked in c = 0.5; after c = 2.0 it returned 0.5^(1/3) with
+    # success=True and residual 1.3e-16, while F(w) = -1.5.
+    global _C
+    try:
+        for c in (0.5, 2.0, 0.5):
+            _C = c
+            r = dh.track(_reads_a_global, jnp.array([0.1]))
+            assert bool(r.success) and r.result == dh.RESULTS.successful
+            assert abs(float(_reads_a_global(r.w, None)[0])) <= 1e-10
+            np.testing.assert_allclose(float(r.w[0]), c ** (1 / 3), rtol=1e-12)
+            assert float(r.residual) == pytest.approx(abs(float(_reads_a_global(r.w, None)[0])))
+    finally:
+        _C = 0.5
+
+
+def test_a_changed_closure_is_not_answered_from_the_old_program():
+    c = 0.5
+
+    def f(w, args):
+        return w**3 - c
+
+    anchors = jnp.array([[0.1], [1.0], [3.0]])
+    first = dh.track_batch(f, anchors)
+    c = 2.0
+    again = dh.track_batch(f, anchors)
+    for r, root in ((first, 0.5 ** (1 / 3)), (again, 2 ** (1 / 3))):
+        assert r.counts()["successful"] == 3
+        np.testing.assert_allclose(np.asarray(r.w)[:, 0], root, rtol=1e-12)
+
+
+def test_a_map_that_changes_while_it_runs_is_never_verified():
+    # A host callback that answers 0.5 to the tracker and 2.0 to the check after it: the
+    # compiled program lands on 0.5^(1/3), the fresh evaluation sees F(w) = -1.5.
+    calls = {"n": 0, "last": None}
+
+    def host_c():
+        calls["n"] += 1
+        return np.float64(2.0 if calls["last"] is not None and calls["n"] > calls["last"] else 0.5)
+
+    def f(w, args):
+        return w**3 - jax.pure_callback(host_c, jax.ShapeDtypeStruct((), jnp.float64))
+
+    r = dh.track(f, jnp.array([0.1]))
+    assert bool(r.success)
+    calls["n"] = 0
+    dh.track(f, jnp.array([0.1]))
+    calls["last"], calls["n"] = calls["n"] - 1, 0  # the check is the run's last call
+    r = dh.track(f, jnp.array([0.1]))
+    assert r.result == dh.RESULTS.stale_map and not bool(r.success)
+    np.testing.assert_allclose(float(r.w[0]), 0.5 ** (1 / 3), rtol=1e-12)
+    assert float(r.residual) == pytest.approx(1.5)
+
+
+def test_without_the_fresh_trace_the_same_paths():
+    anchors = jax.random.uniform(jax.random.PRNGKey(4), (6, 5), minval=-1, maxval=1)
+    fresh = dh.track_batch(brown, anchors)
+    cached = dh.track_batch(brown, anchors, fresh=False)
+    np.testing.assert_array_equal(np.asarray(fresh.w), np.asarray(cached.w))
+    np.testing.assert_array_equal(np.asarray(fresh.success), np.asarray(cached.success))
+    np.testing.assert_allclose(np.asarray(fresh.residual), np.asarray(cached.residual), atol=1e-14)
+
+
+def test_pinned_homotopy_delegates_every_method():
+    # The fingerprinted wrapper must pass every method of a homotopy through: a method it
+    # did not override would silently fall back to AbstractHomotopy's default.
+    from dockhomotopy._homotopy._fresh import Pinned
+
+    methods = {
+        name
+        for cls in dh.AbstractHomotopy.__mro__
+        for name, value in vars(cls).items()
+        if callable(value) and not name.startswith("_")
+    }
+    assert methods and all(name in vars(Pinned) for name in methods), methods
+
+
+def test_no_derivative_through_a_path_that_did_not_succeed():
+    # flip's curve from (0, 0) runs off to infinity: the derivative used to be the implicit
+    # function theorem's at the last point, 2.1e-4 in the case; it is NaN now.
+    def flip_c(w, c):
+        return c - w
+
+    g = jax.grad(lambda c: dh.track(flip_c, jnp.zeros(1), c).w[0])(jnp.array(1.0))
+    assert np.isnan(float(g))
+    assert dh.track(flip_c, jnp.zeros(1), 1.0).result == dh.RESULTS.diverged
+
+    def mixed(w, c):  # lane 0 reaches w = c, lane 1 (w1 > 10) diverges
+        return jnp.where(w[0] > 10.0, c - w, w - c)
+
+    anchors = jnp.array([[0.0], [20.0]])
+    batch = dh.track_batch(mixed, anchors, 1.0)
+    assert list(batch.result_names()) == ["successful", "diverged"]
+    g = jax.grad(lambda c: dh.track_batch(mixed, anchors, c).w.sum())(jnp.array(1.0))
+    assert np.isnan(float(g))
+
+    def masked(c):
+        r = dh.track_batch(mixed, anchors, c)
+        return jnp.where(r.success[:, None], r.w, 0.0).sum()
+
+    assert float(jax.grad(masked)(jnp.array(1.0))) == pytest.approx(1.0, rel=1e-12)
+
+
 class TestValidation:
     def test_anchor_rank_and_shape(self):
         with pytest.raises(ValueError, match="shape"):
