@@ -157,3 +157,26 @@ def test_bench_compile_quick(tmp_path):
     assert first["cache_files"] > 0
     # The second process reads the cache instead of compiling: its first call is cheaper.
     assert second["first_call_s"] < first["first_call_s"]
+
+
+def test_bench_reference_quick(tmp_path):
+    # Non-homotopy multistarts (SLSQP on the straight-line NLP, optimistix on the residual)
+    # for Examples 2 and 3; every stored root is re-verified on the package's residual.
+    _run("bench_reference.py", tmp_path)
+    payload = json.loads((tmp_path / "reference_problem2_quick.json").read_text())
+    assert payload["metadata"]["quick"] is True
+    for name, make in (("example3", dh.example3), ("example2", dh.example2)):
+        roots = payload[name]["roots"]
+        assert roots, name
+        for root in roots:
+            assert root["residual"] <= 1e-10 and root["t_f"] > 0
+            assert root["starts_found"] == sum(root["found_by"].values()) >= 1
+        costs = [r["cost"] for r in roots]
+        assert costs == sorted(costs)
+        assert payload[name]["cheapest"] == roots[0]
+        if name == "example3":
+            problem, args = make()
+            w = jnp.asarray(roots[0]["w"])
+            fresh = float(jnp.linalg.norm(problem.residual(w, args)))
+            assert np.isfinite(fresh) and fresh <= 1e-10
+            assert float(problem.cost(w, args)) == pytest.approx(roots[0]["cost"], rel=1e-10)
