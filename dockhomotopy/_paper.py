@@ -84,7 +84,18 @@ EXAMPLE3_NOTE = (
 
 SEARCH_NOTE = (
     "Every solution above is the lowest-cost verified root (fresh residual <= 1e-10) reached "
-    "from the anchors drawn (qdot(0) and multipliers uniform in [-1, 1], t_f uniform in "
-    "(0.5, 3)). A root whose curves start outside that box can be missed; more anchors "
-    "(--anchors) search more widely."
+    "from the anchors drawn: for Example 1 (the paper's fixed-point map, eq. 24), qdot(0) and "
+    "multipliers uniform in [-1, 1] and t_f uniform in (0.5, 3); for Examples 2 and 3 "
+    "(Problem 2), the same box in the problem's own units (here 10 m/s, 10 m, 1 s for Example "
+    "3): see docs/formulation.md. A root whose curves start outside the box can be missed; more "
+    "anchors (--anchors) search more widely."
+)
+
+PROBLEM2_NOTE = (
+    "Problem 2 (Examples 2 and 3) is tracked with the bounded homotopy on the scaled residual: "
+    "under the paper's map most curves run off to roots at infinity (t_f -> infinity, the base "
+    "flying along with the target). Its curves stay bounded by construction; an answer 'at "
+    "bound' is a zero of the bounded map with a bound active (no root of eq. 21 on that curve "
+    "within the horizon): counted in its own column, never as a solution. 'reached' counts "
+    "roots of eq. 21 only."
 )

@@ -16,8 +16,12 @@ import argparse
 import dataclasses
 import json
 import math
+import os
+import signal
+import socket
 import sys
 import textwrap
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +35,7 @@ import optimistix as optx
 import dockhomotopy as dh
 
 from . import _paper
+from ._files import check_writable, write_bytes, write_text
 
 DEFAULT_ANCHORS = 200
 QUICK_ANCHORS = 32
@@ -59,6 +64,20 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+# The largest seed `jax.random.PRNGKey` takes (an int64).
+MAX_SEED = 2**63 - 1
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected a seed in [0, {MAX_SEED}], got {value}")
     return value
 
 
@@ -155,7 +174,15 @@ def _timed_solve(label: str, problem, args, num_anchors: int, key, **kwargs):
 # ----------------------------------------------------------------------------- solve
 
 
+def _save_figure(fig, path) -> None:
+    # Atomically, as every output: an interrupted savefig leaves the old file or none.
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    write_bytes(path, lambda f: fig.savefig(f, dpi=120, format=fmt))
+
+
 def _run_solve(ns) -> int:
+    if ns.plot is not None:
+        check_writable(ns.plot, "--plot")
     problem, args, label = _example(ns.example, ns.beta)
     key = jax.random.PRNGKey(ns.seed)
     report, _, _ = _timed_solve(label, problem, args, ns.anchors, key)
@@ -170,7 +197,7 @@ def _run_solve(ns) -> int:
         from . import plot
 
         fig = plot.robot_snapshots(problem, report.best.w, args)
-        fig.savefig(ns.plot, dpi=120)
+        _save_figure(fig, ns.plot)
         _log(f"wrote {ns.plot}")
     return 0
 
@@ -183,21 +210,33 @@ def _run_sweep(ns) -> int:
     if out.suffix.lower() == ".json":
         raise ValueError(f"--out {out}: give the CSV path; the JSON is written next to it")
     json_path = out.with_suffix(".json")
+    check_writable(out, "--out")
+    check_writable(json_path, "--out (its JSON)")
+    if ns.plot is not None:
+        check_writable(ns.plot, "--plot")
     values = ns.beta
     problem, _ = dh.example1(values[0])
-    table = dh.sweep(
-        problem,
-        dh.example1_args,
-        values,
-        parameter="beta_deg",
-        num_anchors=ns.anchors,
-        key=jax.random.PRNGKey(ns.seed),
-        continuation=ns.continuation,
-        progress=True,
-    )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out)
-    table.to_json(json_path)
+    meta = {"command": "sweep", "example": 1, "seed": ns.seed}
+    try:
+        table = dh.sweep(
+            problem,
+            dh.example1_args,
+            values,
+            parameter="beta_deg",
+            num_anchors=ns.anchors,
+            key=jax.random.PRNGKey(ns.seed),
+            continuation=ns.continuation,
+            progress=True,
+            out=out,
+            resume=ns.resume,
+            meta=meta,
+        )
+    except KeyboardInterrupt:
+        kept = len(dh.SweepTable.from_json(json_path).summaries) if json_path.exists() else 0
+        raise KeyboardInterrupt(
+            f"{kept} of {len(values)} beta values finished are in {out} and {json_path}; "
+            "--resume goes on from there"
+        ) from None
     best = {row["beta_deg"]: row for row in table.best()}
     print(f"{'beta [deg]':>10} {'reached':>9} {'distinct':>8} {'t_f [s]':>10} {'cost':>12}  kind")
     for summary in table.summaries:
@@ -210,7 +249,7 @@ def _run_sweep(ns) -> int:
     if ns.plot is not None:
         from . import plot
 
-        plot.sweep_plot(table).savefig(ns.plot, dpi=120)
+        _save_figure(plot.sweep_plot(table), ns.plot)
         _log(f"wrote {ns.plot}")
     return 0
 
@@ -330,7 +369,9 @@ def _table_rows(cases: list[_Case]) -> list[list[str]]:
                 _fmt(best.cost if best else None, 4),
                 best.kind if best else "-",
                 f"{case.report.reached}/{case.report.anchors}",
+                str(case.report.at_bound) if case.report.homotopy == "bounded" else "-",
                 str(len(case.report.solutions)),
+                case.report.homotopy + (", scaled" if case.report.scaling is not None else ""),
                 match,
             ]
         )
@@ -345,7 +386,9 @@ _HEADER = [
     "cost",
     "kind",
     "reached",
+    "at bound",
     "distinct",
+    "homotopy",
     "match",
 ]
 
@@ -369,7 +412,7 @@ def _placeholder(path: Path, text: str) -> None:
 
     fig = Figure(figsize=(6, 4))
     fig.text(0.5, 0.5, text, ha="center", va="center", wrap=True)
-    fig.savefig(path, dpi=120)
+    _save_figure(fig, path)
 
 
 def _notes(cases: dict[str, _Case], square, zero) -> list[str]:
@@ -440,6 +483,7 @@ def _notes(cases: dict[str, _Case], square, zero) -> list[str]:
         )
     notes.append(_paper.EXAMPLE3_NOTE.format(n=ex3.problem.num_unknowns, curve=curve))
     notes.append(_paper.SEARCH_NOTE)
+    notes.append(_paper.PROBLEM2_NOTE)
     return notes
 
 
@@ -447,6 +491,11 @@ def _run_reproduce(ns) -> int:
     from . import plot
 
     out = Path(ns.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file, not a directory")
+    names = ["results.json", "results.md", *(c.filename for c in _paper.CASES)]
+    for name in names + [_paper.ZERO_CURVE_FILENAME]:
+        check_writable(out / name, "--out")
     out.mkdir(parents=True, exist_ok=True)
     num = ns.anchors if ns.anchors is not None else (QUICK_ANCHORS if ns.quick else DEFAULT_ANCHORS)
     key = jax.random.PRNGKey(ns.seed)
@@ -503,9 +552,7 @@ def _run_reproduce(ns) -> int:
                 f"Fig. {case.paper.figure} reproduced: {case.paper.label},\n"
                 f"final time = {best.t_f:.3f} s, cost = {best.cost:.4g}"
             )
-            plot.robot_snapshots(case.problem, best.w, case.args, title=title).savefig(
-                path, dpi=120
-            )
+            _save_figure(plot.robot_snapshots(case.problem, best.w, case.args, title=title), path)
         files.append(path)
     ex3 = cases["example3"]
     index, curve = _pick_zero_curve(ex3.report)
@@ -533,8 +580,8 @@ def _run_reproduce(ns) -> int:
         f"Fig. {_paper.ZERO_CURVE_FIGURE} reproduced: zero curve of Example 3 from "
         f"anchor #{index}\n({shape})"
     )
-    plot.zero_curve(curve, component="t_f", names=problem3.unknown_names, title=title).savefig(
-        path, dpi=120
+    _save_figure(
+        plot.zero_curve(curve, component="t_f", names=problem3.unknown_names, title=title), path
     )
     files.append(path)
     _log(f"  done ({time.perf_counter() - start:.1f} s)")
@@ -555,7 +602,7 @@ def _run_reproduce(ns) -> int:
     md = [f"# {header}", "", _markdown_table(rows), ""]
     md += [note + "\n" for note in notes]
     md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in files] + [""]
-    (out / "results.md").write_text("\n".join(md))
+    write_text(out / "results.md", "\n".join(md))
 
     payload = {
         "version": dh.__version__,
@@ -594,7 +641,7 @@ def _run_reproduce(ns) -> int:
         "zero_curve_example3": zero | {"figure_file": _paper.ZERO_CURVE_FILENAME},
         "notes": notes,
     }
-    (out / "results.json").write_text(_dumps(payload))
+    write_text(out / "results.json", _dumps(payload))
     _log(
         f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(files)} figures "
         f"({total:.0f} s in all)"
@@ -621,7 +668,7 @@ def _parser() -> argparse.ArgumentParser:
         )
         p.add_argument(
             "--seed",
-            type=int,
+            type=_seed,
             default=0,
             metavar="S",
             help="seed of the random anchors (default 0); results repeat for a seed",
@@ -708,6 +755,13 @@ def _parser() -> argparse.ArgumentParser:
         help="also start from the previous beta's solutions (natural-parameter continuation)",
     )
     p.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with the sweep in --out: solve only the beta values it lacks (the CSV "
+        "and JSON are rewritten after every beta, so an interrupted sweep keeps what it "
+        "finished; the other arguments must be those it was started with)",
+    )
+    p.add_argument(
         "--out",
         required=True,
         metavar="FILE.csv",
@@ -723,6 +777,61 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Interrupts:
+    """Ctrl-C that stops the command within `GRACE` seconds.
+
+    Python raises KeyboardInterrupt only when it runs again, and a compiled XLA program
+    (or its compilation) cannot be interrupted: the tracker returns to Python every
+    quarter of a second or so, but compiling Example 1's tracker takes seconds. The
+    signal also wakes a watchdog thread (through `signal.set_wakeup_fd`, which works
+    while the main thread waits in C); if the command has not stopped `GRACE` seconds
+    later, the watchdog says so and exits with status 130. Outputs are written by atomic
+    renames, so that leaves each file old or new, never half written.
+    """
+
+    GRACE = 1.5
+
+    def __init__(self):
+        self._wakeup = None
+        self._interrupted = False
+        if threading.current_thread() is not threading.main_thread():
+            return
+        try:
+            read, write = socket.socketpair()
+            write.setblocking(False)
+            previous = signal.set_wakeup_fd(write.fileno(), warn_on_full_buffer=False)
+        except (OSError, ValueError):
+            return
+        self._wakeup = (read, write, previous)
+        threading.Thread(target=self._watch, args=(read,), daemon=True).start()
+
+    def _watch(self, read):
+        while True:  # the wakeup fd receives every signal's number; wait for SIGINT
+            try:
+                data = read.recv(64)
+            except OSError:
+                return
+            if not data:
+                return
+            if signal.SIGINT in data:
+                break
+        self._interrupted = True
+        time.sleep(self.GRACE)
+        if self._wakeup is not None:  # still running (or still exiting)
+            os.write(2, b"dockhomotopy: interrupted (a compiled call was still running)\n")
+            os._exit(130)
+
+    def close(self):
+        # After a Ctrl-C the watchdog stays armed: it also ends an exit that hangs.
+        if self._wakeup is None or self._interrupted:
+            return
+        read, write, previous = self._wakeup
+        self._wakeup = None
+        signal.set_wakeup_fd(previous)
+        write.close()
+        read.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The `dockhomotopy` command.
 
@@ -732,7 +841,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     **Returns:**
 
-    The exit status: 0 on success, 2 for bad arguments (one line on stderr).
+    The exit status: 0 on success, 2 for bad arguments or outputs that cannot be written
+    (one line on stderr, before any work), 130 when interrupted (Ctrl-C).
     """
     parser = _parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -744,11 +854,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         ns = parser.parse_args(argv)
     except SystemExit as e:  # --help, --version and argument errors
         return e.code if isinstance(e.code, int) else 0
+    stop = _Interrupts()
     try:
         return ns.run(ns)
     except ValueError as e:
         print(f"dockhomotopy: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:
+        print(f"dockhomotopy: interrupted{f': {e}' if e.args else ''}", file=sys.stderr)
+        return 130
+    finally:
+        stop.close()
 
 
 if __name__ == "__main__":

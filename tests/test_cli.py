@@ -3,9 +3,13 @@
 import csv
 import io
 import json
+import signal
 import subprocess
 import sys
+import textwrap
+import time
 from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
 
 import pytest
 
@@ -92,6 +96,13 @@ def test_solve_writes_a_plot(solve_json, tmp_path):
         (["sweep", "--beta", "0:10:5", "--out", "x.json"], "give the CSV path"),
         (["reproduce"], "--out"),
         (["reproduce", "--out", "d", "--anchors", "-3"], "integer >= 1"),
+        # 2**64 raised an OverflowError traceback from PRNGKey, after the imports.
+        (["solve", "--example", "1", "--seed", "18446744073709551616"], "seed in [0, "),
+        (["solve", "--example", "1", "--seed", "-1"], "seed in [0, "),
+        (["sweep", "--beta", "0:10:5", "--out", "x.csv", "--seed", "1.5"], "integer seed"),
+        (["reproduce", "--out", "d", "--seed", "x"], "integer seed"),
+        (["sweep", "--beta", "0:10:5", "--out", "/proc/x.csv"], "cannot write in /proc"),
+        (["solve", "--example", "1", "--plot", "/proc/best.png"], "--plot /proc/best.png"),
     ],
 )
 def test_bad_arguments(argv, message, tmp_path, monkeypatch):
@@ -164,6 +175,119 @@ def test_sweep_writes_csv_and_json(solve_json, tmp_path):
     assert len(stdout.strip().splitlines()) == 3  # header and one line per beta
 
 
+@pytest.mark.parametrize(
+    "setup, argv, message",
+    [
+        # The JSON path of the pair is a directory: the CSV was overwritten, then a traceback.
+        (lambda d: (d / "s.json").mkdir(), ["sweep", "--out", "s.csv"], "s.json: is a dir"),
+        (lambda d: (d / "f").write_text(""), ["sweep", "--out", "f/s.csv"], "f is not a dir"),
+        (lambda d: (d / "p.png").mkdir(), ["sweep", "--out", "s.csv", "--plot", "p.png"], "p.png"),
+        (lambda d: (d / "p.png").mkdir(), ["solve", "--example", "1", "--plot", "p.png"], "p.png"),
+        (lambda d: (d / "r").write_text(""), ["reproduce", "--out", "r"], "is a file"),
+        (lambda d: (d / "r" / "results.md").mkdir(parents=True), ["reproduce", "--out", "r"], "md"),
+    ],
+)
+def test_unwritable_outputs_fail_before_any_work(setup, argv, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    setup(tmp_path)
+    (tmp_path / "s.csv").write_text("old\n")
+    before = sorted(str(p) for p in tmp_path.rglob("*"))
+    monkeypatch.setattr(cli.dh, "solve", lambda *a, **k: pytest.fail("work started"))
+    monkeypatch.setattr(cli.dh, "sweep", lambda *a, **k: pytest.fail("work started"))
+    if argv[0] == "sweep":
+        argv = argv[:1] + ["--beta", "0:10:5"] + argv[1:]
+    code, out, err = run(argv)
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "error:" in lines[0] and message in lines[0], err
+    assert sorted(str(p) for p in tmp_path.rglob("*")) == before
+    assert (tmp_path / "s.csv").read_text() == "old\n"
+
+
+def test_interrupted_sweep_keeps_the_finished_values_and_resumes(solve_json, tmp_path, monkeypatch):
+    out = tmp_path / "sweep.csv"
+    argv = ["sweep", "--beta", "40:50:5", "--anchors", "8", "--out", str(out)]
+    code, _, err = run(argv)
+    assert code == 0, err
+    whole = out.read_text()
+    example1_args = cli.dh.example1_args
+
+    def interrupt_at_50(beta):
+        if beta == 50.0:
+            raise KeyboardInterrupt
+        return example1_args(beta)
+
+    monkeypatch.setattr(cli.dh, "example1_args", interrupt_at_50)
+    out.unlink()
+    code, stdout, err = run(argv)
+    assert code == 130 and stdout == ""
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("dockhomotopy: interrupted: 2 of 3 beta values finished are in")
+    assert "--resume" in last
+    assert len(out.read_text().splitlines()) == 3  # header, and one solution per beta
+    monkeypatch.setattr(cli.dh, "example1_args", example1_args)
+    code, stdout, err = run(argv + ["--resume"])
+    assert code == 0, err
+    assert out.read_text() == whole
+    assert len(stdout.strip().splitlines()) == 4
+    code, _, err = run(argv[:-2] + ["--anchors", "16", "--out", str(out), "--resume"])
+    assert code == 2 and "other settings" in err and "num_anchors" in err
+
+
+def test_ctrl_c_stops_within_a_second_or_two(tmp_path):
+    # A long batch (its compiled calls return to the host about every 0.25 s) and a
+    # compiled call that never returns (a host callback that sleeps): both end with one
+    # line and status 130 soon after SIGINT.
+    script = textwrap.dedent(
+        """
+        import os, sys, time
+        sys.path.insert(0, os.getcwd())
+        import jax, jax.numpy as jnp, numpy as np
+        import dockhomotopy as dh
+        from dockhomotopy import cli
+        from tests.helpers import brown
+
+        def long_batch(ns):
+            anchors = jax.random.uniform(jax.random.PRNGKey(0), (4096, 5), minval=-1, maxval=1)
+            dh.track_batch(brown, anchors[:8])
+            print("running", flush=True)
+            for _ in range(1000):
+                dh.track_batch(brown, anchors)
+            return 0
+
+        def stuck(ns):
+            f = jax.jit(lambda: jax.pure_callback(
+                lambda: (time.sleep(60), np.float64(0))[1], jax.ShapeDtypeStruct((), jnp.float64)))
+            print("running", flush=True)
+            f().block_until_ready()
+            return 0
+
+        cli._run_solve = {"long": long_batch, "stuck": stuck}[sys.argv[1]]
+        sys.exit(cli.main(["solve", "--example", "1"]))
+        """
+    )
+    (tmp_path / "interrupt.py").write_text(script)
+    root = Path(__file__).resolve().parents[1]
+    for case, message in (("long", "interrupted"), ("stuck", "still running")):
+        proc = subprocess.Popen(
+            [sys.executable, str(tmp_path / "interrupt.py"), case],
+            cwd=root,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        assert proc.stdout.readline().strip() == "running"
+        time.sleep(0.5)
+        sent = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+        assert time.perf_counter() - sent < 2.5, case
+        assert proc.returncode == 130, (case, err)
+        assert err.strip().splitlines()[-1].startswith("dockhomotopy: interrupted")
+        assert message in err.strip().splitlines()[-1]
+        assert "Traceback" not in err
+
+
 REPRODUCE_FILES = [c.filename for c in _paper.CASES] + [_paper.ZERO_CURVE_FILENAME]
 
 
@@ -202,6 +326,14 @@ def test_reproduce_results_json(reproduced):
     assert square["dependent"] == ["G[psi]"]
     paper = [p for p in square["curve"] if p["tf"] == _paper.EXAMPLE2.printed_tf]
     assert paper and paper[0]["residual"] <= 1e-10
+    # Problem 2 runs the bounded homotopy, and says so; its answers at a bound are counted
+    # apart from the roots, never among the solutions.
+    for key in ("example2", "example3"):
+        report = cases[key]["report"]
+        assert report["homotopy"] == "bounded" and report["scaled"]
+        assert report["results"]["at_bound"] == report["at_bound"]
+        assert sum(s["count"] for s in report["solutions"]) == report["reached"]
+    assert cases["example1_beta45"]["report"]["homotopy"] == "fixed-point"
     zero = payload["zero_curve_example3"]
     assert zero["reached"]
     assert zero["alpha"][0] == pytest.approx(0.0, abs=1e-12)
