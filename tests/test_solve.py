@@ -145,6 +145,81 @@ def test_sweep_table(tmp_path):
     assert '"rows"' in table.to_json(tmp_path / "sweep.json")
 
 
+def _brown_sweep(tmp_path, values, fail_at=None, **kwargs):
+    # A sweep over c written to tmp_path/sweep.csv; `fail_at` interrupts it (as Ctrl-C
+    # would) when that value comes up.
+    def make_args(c):
+        if c == fail_at:
+            raise KeyboardInterrupt
+        return brown_args(c)
+
+    return dh.sweep(
+        BrownProblem(),
+        make_args,
+        values,
+        parameter="c",
+        num_anchors=kwargs.pop("num_anchors", 4),
+        continuation=True,
+        progress=False,
+        classify=False,
+        out=tmp_path / "sweep.csv",
+        **kwargs,
+    )
+
+
+def test_sweep_keeps_what_finished_and_resumes(tmp_path):
+    values = [0.0, 0.05, 0.1, 0.15]
+    whole = _brown_sweep(tmp_path / "whole", values)
+    with pytest.raises(KeyboardInterrupt):
+        _brown_sweep(tmp_path, values, fail_at=0.1)
+    # Written after every value: the two finished ones survive the interruption.
+    kept = dh.SweepTable.from_json(tmp_path / "sweep.json")
+    assert [s["c"] for s in kept.summaries] == [0.0, 0.05]
+    assert len((tmp_path / "sweep.csv").read_text().splitlines()) == 1 + len(kept.rows)
+    # --resume solves only the rest, from the last finished value's solutions: the table an
+    # uninterrupted sweep writes.
+    resumed = _brown_sweep(tmp_path, values, resume=True)
+    assert [s["c"] for s in resumed.summaries] == values and len(resumed.reports) == 2
+    assert resumed.rows == whole.rows
+    assert (tmp_path / "sweep.csv").read_text() == (tmp_path / "whole" / "sweep.csv").read_text()
+    with pytest.raises(ValueError, match="other settings.*num_anchors"):
+        _brown_sweep(tmp_path, values, resume=True, num_anchors=8)
+
+
+def test_sweep_outputs_are_checked_before_any_work(tmp_path, monkeypatch):
+    (tmp_path / "sweep.json").mkdir()
+    (tmp_path / "sweep.csv").write_text("old\n")
+    monkeypatch.setattr(dh._solve, "solve", lambda *a, **k: pytest.fail("work started"))
+    with pytest.raises(ValueError, match="sweep.json: is a directory"):
+        _brown_sweep(tmp_path, [0.0])
+    assert (tmp_path / "sweep.csv").read_text() == "old\n"
+    with pytest.raises(ValueError, match="`resume` needs `out`"):
+        dh.sweep(BrownProblem(), brown_args, [0.0], resume=True, progress=False)
+
+
+def test_an_interrupted_write_leaves_the_old_file(tmp_path, monkeypatch):
+    table = dh.SweepTable("c", [{"c": 0.0, "rank": 0, "tf": 1.0}], [], [])
+    path = table.to_csv(tmp_path / "sweep.csv")
+    old = path.read_text()
+
+    def interrupted(self, rows):
+        raise KeyboardInterrupt
+
+    bigger = dh.SweepTable("c", table.rows * 3, [], [])
+    monkeypatch.setattr("csv.DictWriter.writerows", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        bigger.to_csv(path)
+    assert path.read_text() == old
+    assert [p.name for p in tmp_path.iterdir()] == ["sweep.csv"]  # no temporary file left
+    monkeypatch.undo()
+    # Interrupted after the new text is written, before the rename: the same.
+    monkeypatch.setattr("dockhomotopy._files.os.fsync", lambda fd: interrupted(None, None))
+    with pytest.raises(KeyboardInterrupt):
+        bigger.to_json(tmp_path / "sweep.csv")
+    assert path.read_text() == old
+    assert [p.name for p in tmp_path.iterdir()] == ["sweep.csv"]
+
+
 def test_bad_solve_arguments():
     p = BrownProblem()
     with pytest.raises(ValueError, match="num_anchors"):

@@ -15,6 +15,8 @@ device; under `jit` or `grad` the split is a `jax.shard_map` of single pools ins
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -48,13 +50,34 @@ def start(solver: NormalFlow, homotopy: AbstractHomotopy, anchors: Array, args: 
     return jax.vmap(lambda a: solver.init(hom, a, args_nd))(anchors)
 
 
-def advance(solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below):
+def advance(
+    solver,
+    homotopy,
+    anchors,
+    args,
+    states,
+    queue,
+    count,
+    width,
+    chunk,
+    stop_below,
+    pool=None,
+    rounds=None,
+):
     """Tracks the lanes `queue[:count]` in a pool of `width` slots.
 
     Lanes outside `queue[:count]` must have ended already (the queue is padded with such
     lanes). Returns once every queued lane has ended or, when `stop_below > 0`, once the
     queue is empty and at most `stop_below` lanes are still running: those are left for a
     narrower pool, so that a few stragglers do not keep `width` slots busy.
+
+    `pool`, `(slots, next)`, goes on with a pool that an earlier call paused (default a
+    new pool); `rounds` (an integer array) pauses this one after that many refills, so
+    that the host gets control back: what a paused and resumed pool computes is what one
+    call computes.
+
+    **Returns:** `(states, pool, more)`, `more` True where the pool was paused with work
+    left.
     """
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
 
@@ -68,15 +91,18 @@ def advance(solver, homotopy, anchors, args, states, queue, count, width, chunk,
 
         return jax.lax.fori_loop(0, chunk, body, state)
 
-    def pool_cond(carry):
-        states, slots, nxt = carry
+    def more(carry):
+        states, slots, nxt, _ = carry
         running = ~jax.vmap(solver.terminate)(_take(states, queue[slots]))
         active = jnp.sum(running)
         drained = (nxt >= count) & (active <= stop_below)
         return ((active > 0) | (nxt < count)) & ~drained
 
+    def pool_cond(carry):
+        return more(carry) if rounds is None else more(carry) & (carry[3] < rounds)
+
     def pool_body(carry):
-        states, slots, nxt = carry
+        states, slots, nxt, k = carry
         lanes = queue[slots]
         sub = jax.vmap(run_chunk)(_take(states, lanes), anchors[lanes])
         states = _put(states, lanes, sub)
@@ -84,12 +110,19 @@ def advance(solver, homotopy, anchors, args, states, queue, count, width, chunk,
         position = nxt + jnp.cumsum(ended) - 1
         refill = ended & (position < count)
         slots = jnp.where(refill, position, slots)
-        return states, slots, nxt + jnp.sum(refill)
+        return states, slots, nxt + jnp.sum(refill), k + 1
 
+    if pool is None:
+        pool = new_pool(width)
+    carry = (states, *pool, jnp.zeros((), jnp.int32))
+    carry = jax.lax.while_loop(pool_cond, pool_body, carry)
+    return carry[0], carry[1:3], more(carry)
+
+
+def new_pool(width: int):
+    """`(slots, next)` of a pool of `width` slots before its first round."""
     slots = jnp.arange(width)
-    carry = (states, slots, jnp.asarray(width, slots.dtype))
-    states, _, _ = jax.lax.while_loop(pool_cond, pool_body, carry)
-    return states
+    return slots, jnp.asarray(width, slots.dtype)
 
 
 # Failed landings are landed again this many lanes at a time.
@@ -132,17 +165,35 @@ def run_pool(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackRe
     num = anchors.shape[0]
     states = start(solver, homotopy, anchors, args)
     queue = jnp.arange(num)
-    states = advance(solver, homotopy, anchors, args, states, queue, num, min(width, num), chunk, 0)
+    states, _, _ = advance(
+        solver, homotopy, anchors, args, states, queue, num, min(width, num), chunk, 0
+    )
     return finish(solver, homotopy, anchors, args, states)
 
 
 @eqx.filter_jit
-def _advance_tier(solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below):
-    # One tier of `run_tiers`: `advance`, and which lanes have ended (for the next tier).
-    states = advance(
-        solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below
-    )
-    return states, jax.vmap(solver.terminate)(states)
+def _advance_tier(
+    solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below, pool, rounds
+):
+    # Part of one tier of `run_tiers`: `advance` for at most `rounds` rounds, and which
+    # lanes have ended (for the next tier).
+    states, pool, more = advance(
+        solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below, pool,
+        rounds,
+    )  # fmt: skip
+    return states, pool, more, jax.vmap(solver.terminate)(states)
+
+
+# `run_tiers` returns to the host about this often (seconds), so that Ctrl-C (or another
+# device's thread stopping) takes effect: a compiled call cannot be interrupted. Its first
+# call runs `_FIRST_ROUNDS` rounds (about 0.2 s of Example 1, all of a 1024-anchor batch's
+# first tier), then the number of rounds follows the time they took.
+_CALL_SECONDS = 0.25
+_FIRST_ROUNDS = 256
+
+
+class Stopped(Exception):
+    """A batch stopped because another part of it was interrupted."""
 
 
 _start_jit = eqx.filter_jit(start)
@@ -153,27 +204,41 @@ _run_pool_jit = eqx.filter_jit(run_pool)
 _TIER_RATIO = 8
 
 
-def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackResult:
+def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int, stop=None) -> TrackResult:
     """The batch in pools of shrinking width: when only stragglers are left in a pool, they
-    move to one `_TIER_RATIO` times narrower (compiled once per width, when first needed)."""
+    move to one `_TIER_RATIO` times narrower (compiled once per width, when first needed).
+
+    Control comes back to the host about every `_CALL_SECONDS`; then a pending Ctrl-C is
+    raised, and `Stopped` is raised once `stop` (a `threading.Event`) is set."""
     num = anchors.shape[0]
     states = _start_jit(solver, homotopy, anchors, args)
     queue, count = np.arange(num), num
     width = min(width, num)
+    rounds = _FIRST_ROUNDS
     while True:
         narrower = width // _TIER_RATIO if width >= 2 * _TIER_RATIO else 0
-        states, ended = _advance_tier(
-            solver,
-            homotopy,
-            anchors,
-            args,
-            states,
-            jnp.asarray(queue),
-            jnp.asarray(count, jnp.int32),
-            width,
-            chunk,
-            narrower,
-        )
+        pool, more = new_pool(width), True
+        while more:
+            started = time.perf_counter()
+            states, pool, more, ended = _advance_tier(
+                solver,
+                homotopy,
+                anchors,
+                args,
+                states,
+                jnp.asarray(queue),
+                jnp.asarray(count, jnp.int32),
+                width,
+                chunk,
+                narrower,
+                pool,
+                jnp.asarray(rounds, jnp.int32),
+            )
+            more = bool(more)
+            if stop is not None and stop.is_set():
+                raise Stopped()
+            factor = _CALL_SECONDS / max(time.perf_counter() - started, 1e-3)
+            rounds = int(min(max(rounds * min(max(factor, 0.25), 4.0), 1), 2**30))
         ended = np.asarray(ended)
         running = np.flatnonzero(~ended)
         if running.size == 0:
@@ -221,15 +286,26 @@ def _per_device(solver, homotopy, anchors, args, width, chunk, devices):
     shares = [idx for idx in np.array_split(np.arange(anchors.shape[0]), len(devices)) if idx.size]
     dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
 
+    stop = threading.Event()
+
     def run(i):
         device = devices[i]
         with jax.default_device(device):  # thread-local: the pools' own arrays live here
             share = jax.device_put(anchors[shares[i]], device)
             hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
-            return run_tiers(solver, hom, share, args_i, width, chunk)
+            return run_tiers(solver, hom, share, args_i, width, chunk, stop)
 
-    with ThreadPoolExecutor(len(shares)) as pool:
-        parts = list(pool.map(run, range(len(shares))))
+    pool = ThreadPoolExecutor(len(shares))
+    try:
+        futures = [pool.submit(run, i) for i in range(len(shares))]
+        parts = [f.result() for f in futures]
+    except BaseException:
+        # Ctrl-C reaches this thread only; the others stop at their next return to the
+        # host instead of tracking their whole share first.
+        stop.set()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     home = devices[0]
     return jax.tree_util.tree_map(
         lambda *xs: jnp.concatenate([jax.device_put(x, home) for x in xs]), *parts
