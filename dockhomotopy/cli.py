@@ -821,6 +821,11 @@ class _Interrupts:
             os.write(2, b"dockhomotopy: interrupted (a compiled call was still running)\n")
             os._exit(130)
 
+    @property
+    def interrupted(self) -> bool:
+        """Whether a SIGINT arrived (not merely a KeyboardInterrupt raised in Python)."""
+        return self._interrupted
+
     def close(self):
         # After a Ctrl-C the watchdog stays armed: it also ends an exit that hangs.
         if self._wakeup is None or self._interrupted:
@@ -862,6 +867,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt as e:
         print(f"dockhomotopy: interrupted{f': {e}' if e.args else ''}", file=sys.stderr)
+        if stop.interrupted:
+            # A real Ctrl-C: out now. The interpreter's own exit can crash once XLA was
+            # interrupted in the middle of a compilation; every output is already whole.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
         return 130
     finally:
         stop.close()

@@ -236,8 +236,8 @@ def test_interrupted_sweep_keeps_the_finished_values_and_resumes(solve_json, tmp
 
 def test_ctrl_c_stops_within_a_second_or_two(tmp_path):
     # A long batch (its compiled calls return to the host about every 0.25 s) and a
-    # compiled call that never returns (a host callback that sleeps): both end with one
-    # line and status 130 soon after SIGINT.
+    # compiled call that does not return for hours: both end with one line and status 130
+    # soon after SIGINT.
     script = textwrap.dedent(
         """
         import os, sys, time
@@ -256,10 +256,10 @@ def test_ctrl_c_stops_within_a_second_or_two(tmp_path):
             return 0
 
         def stuck(ns):
-            f = jax.jit(lambda: jax.pure_callback(
-                lambda: (time.sleep(60), np.float64(0))[1], jax.ShapeDtypeStruct((), jnp.float64)))
+            spin = jax.jit(lambda x: jax.lax.while_loop(
+                lambda c: c[0] < 10**12, lambda c: (c[0] + 1, jnp.sin(c[1])), (0, x)))
             print("running", flush=True)
-            f().block_until_ready()
+            jax.block_until_ready(spin(1.0))
             return 0
 
         cli._run_solve = {"long": long_batch, "stuck": stuck}[sys.argv[1]]
