@@ -147,3 +147,59 @@ def test_problem1_default_is_the_papers_map_unchanged():
     np.testing.assert_array_equal(np.asarray(report.track.w), np.asarray(direct.w))
     np.testing.assert_array_equal(np.asarray(report.track.num_jac), np.asarray(direct.num_jac))
     assert report.to_dict()["homotopy"] == "fixed-point"
+
+
+def test_fixed_point_map_reproduces_the_example1_curves_of_before():
+    # Recorded with the tracker as it was before the bounded homotopy and the orientation
+    # check (commit ee942b6): the same steps and Jacobians, and the same curves to rounding.
+    problem, args = dh.example1()
+    anchors = dh.draw_anchors(problem, 4, jax.random.PRNGKey(11))
+    r = dh.track_batch(problem.residual, anchors, args, options=dh.NormalFlow(record=200))
+    np.testing.assert_array_equal(np.asarray(r.num_steps), [14, 13, 13, 11])
+    np.testing.assert_array_equal(np.asarray(r.num_jac), [36, 39, 34, 30])
+    np.testing.assert_allclose(
+        np.asarray(r.arclength),
+        [4.482126729744691, 6.432228711488572, 4.893489817905703, 3.25518108587986],
+        rtol=1e-10,
+    )
+    np.testing.assert_allclose(
+        np.nansum(np.asarray(r.curve.alpha), axis=1),
+        [4.757301554550534, 3.8505981633299067, 4.431526789604046, 3.6988614903390657],
+        rtol=1e-9,
+    )
+    np.testing.assert_allclose(np.asarray(r.w)[:, -1], 0.9769463696466911, rtol=1e-12)
+
+
+def test_bound_code_on_a_docking_with_no_root_within_the_horizon(example3):
+    # A horizon of 0.05-0.2 s: docking with the target 24 m away at 10 m/s is not possible
+    # that fast at any cost this map can balance, so every curve ends at a bound.
+    problem, args = example3
+    bounds = dh.Bounds(t_min=0.05, t_max=0.2)
+    low, high = problem.scaled_anchor_box()
+    low[-1], high[-1] = 0.06, 0.15
+    scaling = problem.scaling(args)
+    box = (np.asarray(scaling.from_scaled(low)), np.asarray(scaling.from_scaled(high)))
+    report = dh.solve(
+        problem,
+        args,
+        num_anchors=4,
+        key=jax.random.PRNGKey(1),
+        anchor_box=box,
+        bounds=bounds,
+        classify=False,
+    )
+    assert report.at_bound >= 3
+    assert report.results["at_bound"] == report.at_bound
+    horizon = bounds.horizon(scaling)
+    for s in report.solutions:  # any root reported lies inside the horizon
+        assert horizon[0] <= s.t_f <= horizon[1]
+    # Each answer at a bound lies in the shell around the region, and is a zero of the
+    # bounded map (its fresh residual), not a root of F.
+    plan = _plan(problem, args, "auto", "auto", bounds)
+    bound = np.asarray(report.track.result_names()) == "at_bound"
+    w_scaled = plan.to_scaled(np.asarray(report.track.w)[bound])
+    sigma = np.asarray(jax.vmap(plan.homotopy.region.weight)(w_scaled))
+    assert np.all((sigma > 0) & (sigma < 1))
+    assert np.all(np.asarray(report.track.residual)[bound] <= 1e-10)
+    f = np.asarray(jax.vmap(problem.residual, (0, None))(report.track.w[bound], args))
+    assert np.all(np.linalg.norm(f, axis=1) > 1e-6)
