@@ -36,6 +36,7 @@ import dockhomotopy as dh
 
 from . import _paper
 from ._files import check_writable, write_bytes, write_text
+from ._homotopy._memory import check_fits
 
 DEFAULT_ANCHORS = 200
 QUICK_ANCHORS = 32
@@ -180,10 +181,18 @@ def _save_figure(fig, path) -> None:
     write_bytes(path, lambda f: fig.savefig(f, dpi=120, format=fmt))
 
 
+def _check_fits(num: int, problem, record: int = 0) -> None:
+    # Before anchors are drawn: `solve --anchors 100000000` allocated 10.8 GB, then died.
+    # Besides the tracker's results, `solve` keeps about 6 n + 10 numbers per anchor.
+    n = problem.num_unknowns
+    check_fits(num, n, record, extra_per_lane=8 * (6 * n + 10), what=f"--anchors {num}: a run")
+
+
 def _run_solve(ns) -> int:
     if ns.plot is not None:
         check_writable(ns.plot, "--plot")
     problem, args, label = _example(ns.example, ns.beta)
+    _check_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
     report, _, _ = _timed_solve(label, problem, args, ns.anchors, key)
     if ns.json:
@@ -216,6 +225,7 @@ def _run_sweep(ns) -> int:
         check_writable(ns.plot, "--plot")
     values = ns.beta
     problem, _ = dh.example1(values[0])
+    _check_fits(ns.anchors, problem)
     meta = {"command": "sweep", "example": 1, "seed": ns.seed}
     try:
         table = dh.sweep(
@@ -496,12 +506,10 @@ def _run_reproduce(ns) -> int:
     names = ["results.json", "results.md", *(c.filename for c in _paper.CASES)]
     for name in names + [_paper.ZERO_CURVE_FILENAME]:
         check_writable(out / name, "--out")
-    out.mkdir(parents=True, exist_ok=True)
     num = ns.anchors if ns.anchors is not None else (QUICK_ANCHORS if ns.quick else DEFAULT_ANCHORS)
     key = jax.random.PRNGKey(ns.seed)
     started = time.perf_counter()
     stages = 6
-    _log(f"dockhomotopy reproduce: {num} anchors per case, seed {ns.seed}, into {out}")
 
     problem1, args45 = dh.example1(45.0)
     problem2, args2 = dh.example2()
@@ -518,6 +526,10 @@ def _run_reproduce(ns) -> int:
     # Example 3's paths are recorded (the whole step budget fits) to draw Figure 7 from the
     # same batch, rather than compiling a second, single-path tracker.
     record = dataclasses.replace(dh.BOUNDED_OPTIONS, record=dh.BOUNDED_OPTIONS.max_steps)
+    for case in cases.values():
+        _check_fits(num, case.problem, record.record if case.paper is _paper.EXAMPLE3 else 0)
+    out.mkdir(parents=True, exist_ok=True)
+    _log(f"dockhomotopy reproduce: {num} anchors per case, seed {ns.seed}, into {out}")
     for stage, case in enumerate(cases.values(), start=1):
         _log(f"[{stage}/{stages}] {case.paper.label}")
         kwargs = {"options": record} if case.paper is _paper.EXAMPLE3 else {}

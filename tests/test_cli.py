@@ -103,6 +103,10 @@ def test_solve_writes_a_plot(solve_json, tmp_path):
         (["reproduce", "--out", "d", "--seed", "x"], "integer seed"),
         (["sweep", "--beta", "0:10:5", "--out", "/proc/x.csv"], "cannot write in /proc"),
         (["solve", "--example", "1", "--plot", "/proc/best.png"], "--plot /proc/best.png"),
+        # 10^8 anchors allocated 10.8 GB, then died with RESOURCE_EXHAUSTED.
+        (["solve", "--example", "1", "--anchors", str(10**12)], "memory available"),
+        (["sweep", "--beta", "0:10:5", "--out", "x.csv", "--anchors", str(10**12)], "memory"),
+        (["reproduce", "--out", "d", "--anchors", str(10**12)], "memory available"),
     ],
 )
 def test_bad_arguments(argv, message, tmp_path, monkeypatch):

@@ -31,9 +31,10 @@ from ._fresh import FreshMap
 from ._implicit import stop_gradient_arrays
 from ._linalg import resolve
 from ._maps import AbstractHomotopy
+from ._memory import check_fits, default_max_lanes
 from ._normal_flow import INT32_MAX, NormalFlow
 from ._results import TrackResult
-from ._track import prepare, with_implicit_derivative
+from ._track import as_solver, prepare, with_implicit_derivative
 
 
 def _take(tree, idx):
@@ -344,6 +345,7 @@ def track_batch(
     chunk: int = 8,
     devices=None,
     fresh: bool = True,
+    max_lanes: int | None = None,
 ) -> TrackResult:
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
@@ -361,14 +363,27 @@ def track_batch(
         than one, the anchors are split evenly and each device tracks its share (on
         CPU devices the linear solver must then be "gauss", which "auto" is up to 24
         unknowns).
+    - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
+        consecutive parts of this size, with the same result lane for lane, so that its
+        memory stays bounded (a lane peaks at about 9 KB for n = 9, most of it in the end
+        game). Default: 65536, or fewer to stay within a quarter of the available memory.
 
     **Returns:**
 
     A `TrackResult` whose fields have a leading axis N, in the order of `anchors`.
+
+    Raises a one-line `ValueError`, before any work, for a batch whose results alone
+    would not fit in memory.
     """
     if not isinstance(fresh, bool):
         raise ValueError(f"`fresh` must be True or False, got {fresh!r}")
     width, chunk = _pool_size("width", width), _pool_size("chunk", chunk)
+    if max_lanes is not None:
+        max_lanes = _pool_size("max_lanes", max_lanes)
+    shape = np.shape(anchors)
+    if len(shape) == 2 and not isinstance(anchors, jax.core.Tracer):
+        # Before the anchors are converted (a copy): what cannot fit is refused first.
+        check_fits(shape[0], shape[1], as_solver(options).record, what="track_batch")
     solver, hom, anchors = prepare(fn, anchors, args, options, homotopy, 2, "anchors")
     devices = tuple(jax.devices() if devices is None else devices)
     _check_devices(solver, anchors.shape[1] + 1, devices)
@@ -378,13 +393,25 @@ def track_batch(
     now = FreshMap(hom, anchors.shape[1], args) if fresh else None
     pinned = now.pin(hom) if fresh else hom
     # Under jit or grad the host cannot look at the lanes between pools: single pools.
-    if len(devices) <= 1:
-        if traced:
+    if traced:
+        if len(devices) <= 1:
             result = _run_pool_jit(solver, pinned, anchors, args, width, chunk)
         else:
+            result = _sharded(solver, pinned, anchors, args, width, chunk, devices)
+        return now.verify(result, anchors, solver.residual_tol) if fresh else result
+    num, n = anchors.shape
+    lanes = default_max_lanes(n, solver.record) if max_lanes is None else max_lanes
+
+    def part(anchors):
+        if len(devices) <= 1:
             result = run_tiers(solver, pinned, anchors, args, width, chunk)
-    elif traced:
-        result = _sharded(solver, pinned, anchors, args, width, chunk, devices)
-    else:
-        result = _per_device(solver, pinned, anchors, args, width, chunk, devices)
-    return now.verify(result, anchors, solver.residual_tol) if fresh else result
+        else:
+            result = _per_device(solver, pinned, anchors, args, width, chunk, devices)
+        return now.verify(result, anchors, solver.residual_tol) if fresh else result
+
+    parts = [part(anchors[i : i + lanes]) for i in range(0, num, lanes)]
+    return parts[0] if len(parts) == 1 else _concatenate(parts)
+
+
+def _concatenate(parts):
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)

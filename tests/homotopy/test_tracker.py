@@ -386,6 +386,37 @@ def test_no_derivative_through_a_path_that_did_not_succeed():
     assert float(jax.grad(masked)(jnp.array(1.0))) == pytest.approx(1.0, rel=1e-12)
 
 
+def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
+    from dockhomotopy._homotopy import _batch
+
+    anchors = jax.random.uniform(jax.random.PRNGKey(3), (150, 5), minval=-1, maxval=1)
+    whole = dh.track_batch(brown, anchors)
+    sizes = []
+    run_tiers = _batch.run_tiers
+
+    def recorded(solver, homotopy, anchors, *args, **kwargs):
+        sizes.append(anchors.shape[0])
+        return run_tiers(solver, homotopy, anchors, *args, **kwargs)
+
+    monkeypatch.setattr(_batch, "run_tiers", recorded)
+    parts = dh.track_batch(brown, anchors, max_lanes=64)
+    assert sizes == [64, 64, 22]  # never more than 64 lanes' states at once
+    assert list(parts.result_names()) == list(whole.result_names())
+    np.testing.assert_array_equal(np.asarray(parts.num_jac), np.asarray(whole.num_jac))
+    np.testing.assert_allclose(np.asarray(parts.w), np.asarray(whole.w), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(parts.residual), np.asarray(whole.residual), atol=1e-14)
+
+
+def test_a_batch_whose_results_cannot_fit_is_refused_before_any_work():
+    # 10^12 anchors: a broadcast view (no memory), refused before it is copied.
+    anchors = np.broadcast_to(np.zeros(5), (10**12, 5))
+    with pytest.raises(ValueError, match=r"needs about .* GB for its results alone") as info:
+        dh.track_batch(brown, anchors)
+    assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match="`max_lanes` must be an integer"):
+        dh.track_batch(brown, jnp.zeros((2, 5)), max_lanes=0)
+
+
 class TestValidation:
     def test_anchor_rank_and_shape(self):
         with pytest.raises(ValueError, match="shape"):
