@@ -86,8 +86,9 @@ SEARCH_NOTE = (
     "Every solution above is the lowest-cost verified root (fresh residual <= 1e-10) reached "
     "from the anchors drawn: for Example 1 (the paper's fixed-point map, eq. 24), qdot(0) and "
     "multipliers uniform in [-1, 1] and t_f uniform in (0.5, 3); for Examples 2 and 3 "
-    "(Problem 2), the same box in the problem's own units (here 10 m/s, 10 m, 1 s for Example "
-    "3): see docs/formulation.md. A root whose curves start outside the box can be missed; more "
+    "(Problem 2), a box in the problem's own units (here 10 m/s, 10 m, 1 s for Example 3), "
+    "qdot(0) in [-1, 1], multipliers in [-0.1, 0.1], t_f in [0.3, 1.75]: see "
+    "docs/formulation.md. A root whose curves start outside the box can be missed; more "
     "anchors (--anchors) search more widely."
 )
 

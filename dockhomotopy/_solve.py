@@ -177,8 +177,8 @@ def solve(
     - `num_anchors`: how many anchors to draw (ignored when `anchors` is given).
     - `key`: `jax.random` key for the draw; default `PRNGKey(0)`, so results repeat.
     - `anchor_box`: see `draw_anchors`, in the unknowns' own units; default the problem's
-        `scaled_anchor_box()` in scaled units when scaled (q̇(0), d, e in [-1, 1] units,
-        t_f in [0.3, 1.75] time scales), else its `default_anchor_box()` (q̇(0) and
+        `scaled_anchor_box()` in scaled units when scaled (q̇(0) in [-1, 1] units, the
+        multipliers in [-0.1, 0.1], t_f in [0.3, 1.75] time scales), else its `default_anchor_box()` (q̇(0) and
         multipliers in [-1, 1], t_f in [0.5, 3]).
     - `anchors`: an explicit `(N, num_unknowns)` array of anchors (unscaled units) instead
         of a draw.

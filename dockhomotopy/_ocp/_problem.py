@@ -305,15 +305,22 @@ class DockingProblem(eqx.Module):
         return derived_scaling(self, args)
 
     def scaled_anchor_box(self) -> tuple[Float[np.ndarray, " N"], Float[np.ndarray, " N"]]:
-        """The anchor box in scaled units: q̇(0), d, e in [−1, 1], t_f in [0.3, 1.75] (in
-        units of the time scale τ).
+        """The anchor box in scaled units: q̇(0) in [−1, 1], the multipliers d, e in
+        [−0.1, 0.1] and t_f in [0.3, 1.75] (in units of the time scale τ).
+
+        Multipliers anchored near zero (a start that pushes on no condition) reached interior
+        roots from more anchors: on Examples 2 and 3 (1024 anchors, bounded homotopy) 52% and
+        60% with [−0.1, 0.1], against 44% and 51% with [−1, 1], every other anchor ending at
+        a bound (see benchmarks/README.md).
 
         **Returns:**
 
         `(low, high)`, float64 NumPy arrays of shape `(num_unknowns,)`.
         """
+        n = self.num_coordinates
         low = -np.ones(self.num_unknowns)
         high = np.ones(self.num_unknowns)
+        low[n:-1], high[n:-1] = -0.1, 0.1
         low[-1], high[-1] = 0.3, 1.75
         return low, high
 
