@@ -114,8 +114,10 @@ def test_bounded_curve_on_example3_stays_bounded_and_ends_verified(example3):
     curve = report.track.curve
     for lane in range(2):
         count = int(curve.count[lane])
-        ws = np.asarray(curve.w[lane, :count])
-        sigma = np.asarray(jax.vmap(plan.homotopy.region.weight)(jnp.asarray(ws)))
+        # The recorded curve comes back in the unknowns' own units; the region is in scaled
+        # units.
+        ws = plan.to_scaled(np.asarray(curve.w[lane, :count]))
+        sigma = np.asarray(jax.vmap(plan.homotopy.region.weight)(ws))
         # Every point of the curve lies inside the outer edge of the shell.
         assert np.all(sigma < 1.0), sigma.max()
     for s in report.solutions:
