@@ -175,7 +175,10 @@ class NormalFlow(eqx.Module):
     - `max_norm`: the curve is declared to run off to infinity once
         ||w|| > max_norm * (1 + ||a||).
     - `rank_tol`: a factorisation whose smallest/largest pivot ratio falls below this has
-        lost rank.
+        lost rank (in (0, 1)). The alpha column's pivot, as large as the anchor, is left
+        out of the ratio, and at the start the ratio is that of the augmented matrix with
+        the tangent itself as its last row (see `newton_and_tangent`): the test does not
+        change with the scale of the anchor (`w - 1` from 1e10 (1, 1) was singular).
     - `restarts`: how many times a lost curve (alpha < 0) is restarted from (0, a) with 10x
         tighter tracking tolerances, as HOMPACK advises.
     - `record`: size of the buffer of accepted points kept for plotting (0: none), at
