@@ -845,6 +845,7 @@ class _Interrupts:
         read, write, previous = self._wakeup
         self._wakeup = None
         signal.set_wakeup_fd(previous)
+        read.shutdown(socket.SHUT_RDWR)  # wakes the watchdog (a close would not)
         write.close()
         read.close()
 

@@ -252,8 +252,8 @@ def test_ctrl_c_stops_within_a_second_or_two(tmp_path):
         from tests.helpers import brown
 
         def long_batch(ns):
-            anchors = jax.random.uniform(jax.random.PRNGKey(0), (4096, 5), minval=-1, maxval=1)
-            dh.track_batch(brown, anchors[:8])
+            anchors = jax.random.uniform(jax.random.PRNGKey(0), (1024, 5), minval=-1, maxval=1)
+            dh.track_batch(brown, anchors)  # compiled before the signal comes
             print("running", flush=True)
             for _ in range(1000):
                 dh.track_batch(brown, anchors)
@@ -274,7 +274,7 @@ def test_ctrl_c_stops_within_a_second_or_two(tmp_path):
     root = Path(__file__).resolve().parents[1]
     for case, message in (("long", "interrupted"), ("stuck", "still running")):
         proc = subprocess.Popen(
-            [sys.executable, str(tmp_path / "interrupt.py"), case],
+            [sys.executable, "-X", "faulthandler", str(tmp_path / "interrupt.py"), case],
             cwd=root,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -284,7 +284,11 @@ def test_ctrl_c_stops_within_a_second_or_two(tmp_path):
         time.sleep(0.5)
         sent = time.perf_counter()
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        try:
+            _, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)  # faulthandler prints where it hangs
+            pytest.fail(f"{case}: still running 30 s after SIGINT:\n{proc.communicate()[1]}")
         assert time.perf_counter() - sent < 2.5, case
         assert proc.returncode == 130, (case, err)
         assert err.strip().splitlines()[-1].startswith("dockhomotopy: interrupted")
