@@ -60,38 +60,14 @@ def _publish(tmp: str, path: Path):
     os.replace(tmp, path)
 
 
-def write_text(path, text: str) -> Path:
-    """Writes `text` to `path` atomically (creating its directory if needed).
-
-    **Returns:** `path` as a `Path`.
-    """
+def _write_atomically(path, mode: str, write, **open_kwargs) -> Path:
+    # `write(file_object)` on a temporary file next to `path`, synced, then renamed into
+    # place; the temporary file is removed if anything fails.
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        _publish(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return path
-
-
-def write_bytes(path, write) -> Path:
-    """Calls `write(file_object)` on a binary temporary file next to `path`, then renames it
-    into place (for writers such as `Figure.savefig` that want a file object).
-
-    **Returns:** `path` as a `Path`.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
+        with os.fdopen(fd, mode, **open_kwargs) as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
@@ -101,3 +77,20 @@ def write_bytes(path, write) -> Path:
             os.remove(tmp)
         raise
     return path
+
+
+def write_text(path, text: str) -> Path:
+    """Writes `text` to `path` atomically (creating its directory if needed).
+
+    **Returns:** `path` as a `Path`.
+    """
+    return _write_atomically(path, "w", lambda f: f.write(text), newline="")
+
+
+def write_bytes(path, write) -> Path:
+    """Calls `write(file_object)` on a binary temporary file next to `path`, then renames it
+    into place (for writers such as `Figure.savefig` that want a file object).
+
+    **Returns:** `path` as a `Path`.
+    """
+    return _write_atomically(path, "wb", write)

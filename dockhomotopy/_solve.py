@@ -23,7 +23,7 @@ from ._homotopy._batch import track_batch
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
-from ._homotopy._results import RESULTS, TrackResult
+from ._homotopy._results import TrackResult
 from ._ocp._bounds import Bounds
 from ._ocp._problem import second_order_kind
 from ._ocp._scaling import Scaling
@@ -178,8 +178,8 @@ def solve(
     - `key`: `jax.random` key for the draw; default `PRNGKey(0)`, so results repeat.
     - `anchor_box`: see `draw_anchors`, in the unknowns' own units; default the problem's
         `scaled_anchor_box()` in scaled units when scaled (q̇(0) in [-1, 1] units, the
-        multipliers in [-0.1, 0.1], t_f in [0.3, 1.75] time scales), else its `default_anchor_box()` (q̇(0) and
-        multipliers in [-1, 1], t_f in [0.5, 3]).
+        multipliers in [-0.1, 0.1], t_f in [0.3, 1.75] time scales), else its
+        `default_anchor_box()` (q̇(0) and multipliers in [-1, 1], t_f in [0.5, 3]).
     - `anchors`: an explicit `(N, num_unknowns)` array of anchors (unscaled units) instead
         of a draw.
     - `options`: tracking options (`NormalFlow`); default `NormalFlow()` for the
@@ -208,12 +208,12 @@ def solve(
         if not (isinstance(num_anchors, int) and num_anchors >= 1):
             raise ValueError(f"num_anchors must be an integer >= 1, got {num_anchors!r}")
         key = jax.random.PRNGKey(0) if key is None else key
-        anchors_t = _draw(problem, plan, num_anchors, key, anchor_box)
+        anchors = _draw(problem, plan, num_anchors, key, anchor_box)
     else:
-        anchors_t = plan.to_scaled(anchors)
+        anchors = plan.to_scaled(anchors)
     r = track_batch(
         None,
-        anchors_t,
+        anchors,
         plan.args,
         options=options,
         width=width,
@@ -225,7 +225,6 @@ def solve(
         y = r.curve.y
         y = jnp.concatenate([y[..., :1], plan.from_scaled(y[..., 1:])], axis=-1)
         r = eqx.tree_at(lambda t: t.curve.y, r, y)
-    anchors = anchors_t
     norms, ends = _verify(problem, r.w, args)
     norms = np.asarray(norms)
     t_f = np.asarray(ends.t_f)
@@ -263,7 +262,6 @@ def solve(
         for s, h in zip(solutions, np.asarray(_reduced_hessians(problem, reps, args))):
             s.kind = second_order_kind(h)
     relate(solutions, angular_mask(problem))
-    at_bound = np.asarray(r.result == RESULTS.at_bound)
     return SolveReport(
         anchors=int(anchors.shape[0]),
         reached=int(verified.sum()),
@@ -273,7 +271,7 @@ def solve(
         homotopy=plan.name,
         scaling=plan.scaling,
         bounds=plan.bounds,
-        at_bound=int(at_bound.sum()),
+        at_bound=results["at_bound"],
     )
 
 
