@@ -3,14 +3,14 @@ JSON output and a printed table."""
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
 from pathlib import Path
 
 import jax
-import numpy as np
+
+from dockhomotopy._files import json_text
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 
@@ -99,18 +99,8 @@ def write_json(name: str, payload: dict) -> Path:
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     path = RESULTS_DIR / f"{name}.json"
     payload = {"machine": machine(), **payload}
-    path.write_text(json.dumps(payload, indent=2, default=_jsonable))
+    path.write_text(json_text(payload))
     return path
-
-
-def _jsonable(x):
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating,)):
-        return float(x)
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(type(x))
 
 
 def table(rows: list[dict], columns: list[str]) -> str:

@@ -9,10 +9,10 @@ import equinox as eqx
 import jax
 import numpy as np
 
-# A start counts only if its end point passes these checks on the JAX residual.
-RESIDUAL_TOL = 1e-10
-# End points within this relative distance are one solution.
-SAME_ROOT_RTOL = 1e-6
+# A start counts only if its end point passes the checks `dh.solve` makes (a fresh residual of
+# at most RESIDUAL_TOL, t_f > 0); end points within SAME_ROOT_RTOL are one solution.
+from dockhomotopy._analysis import RESIDUAL_TOL, distinct_roots
+
 # Costs within this relative distance of the lowest count as reaching the lowest-cost one.
 SAME_COST_RTOL = 1e-8
 
@@ -46,21 +46,6 @@ def verify(problem, args, ws: np.ndarray):
     return verified, norms, costs
 
 
-def distinct(ws: np.ndarray, rtol: float = SAME_ROOT_RTOL) -> list[int]:
-    """Label of each row of `ws`: rows within `rtol` (relative) of each other share one."""
-    reps: list[np.ndarray] = []
-    labels = []
-    for w in ws:
-        for i, rep in enumerate(reps):
-            if np.linalg.norm(w - rep) <= rtol * (1 + np.linalg.norm(rep)):
-                labels.append(i)
-                break
-        else:
-            labels.append(len(reps))
-            reps.append(w)
-    return labels
-
-
 def summarise(problem, args, outcomes: list[Outcome]) -> list[dict]:
     """One row of measures per method. The lowest cost is the lowest any method verified."""
     checked = [(o, *verify(problem, args, o.ws)) for o in outcomes]
@@ -79,7 +64,7 @@ def summarise(problem, args, outcomes: list[Outcome]) -> list[dict]:
                 "run_s": o.run_s,
                 "ms_per_start": o.run_s / num * 1e3,
                 "verified": float(ok.mean()),
-                "distinct": len(set(distinct(good))) if good.size else 0,
+                "distinct": len(distinct_roots(good)),
                 "lowest_cost": float(costs[ok].min()) if ok.any() else None,
                 "at_best": float(at_best.mean()),
                 "verified_per_s": float(ok.sum()) / o.run_s if o.run_s > 0 else None,

@@ -14,13 +14,8 @@ import optimistix as optx
 from scipy.optimize import root
 
 import dockhomotopy as dh
-
-try:
-    from ._common import timed
-    from ._measure import Outcome
-except ImportError:  # run as a script
-    from _common import timed
-    from _measure import Outcome
+from benchmarks._common import timed
+from benchmarks._measure import Outcome
 
 # Tolerances handed to the alternatives: tight enough that a converged run meets the
 # verification threshold (||F|| <= 1e-10), as a user aiming at that threshold would set them.

@@ -51,42 +51,25 @@ import numpy as np
 
 import dockhomotopy as dh
 
-try:
-    from . import _common
-    from ._common import table, write_json
-    from ._measure import COLUMNS, ratio, summarise
-    from ._methods import (
-        casadi_available,
-        casadi_ipopt,
-        dockhomotopy_track,
-        optimistix_solve,
-        scipy_root,
-        scipy_root_processes,
-    )
-    from ._numpy_residual import (
-        numpy_args,
-        problem1_residual,
-        problem2_residual,
-        weighted_problem1_residual,
-    )
-except ImportError:  # run as a script
-    import _common
-    from _common import table, write_json
-    from _measure import COLUMNS, ratio, summarise
-    from _methods import (
-        casadi_available,
-        casadi_ipopt,
-        dockhomotopy_track,
-        optimistix_solve,
-        scipy_root,
-        scipy_root_processes,
-    )
-    from _numpy_residual import (
-        numpy_args,
-        problem1_residual,
-        problem2_residual,
-        weighted_problem1_residual,
-    )
+# `python benchmarks/bench_compare.py` puts benchmarks/ on the path, not the repository root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import _common  # noqa: E402
+from benchmarks._common import table, write_json  # noqa: E402
+from benchmarks._measure import COLUMNS, ratio, summarise  # noqa: E402
+from benchmarks._methods import (  # noqa: E402
+    casadi_available,
+    casadi_ipopt,
+    dockhomotopy_track,
+    optimistix_solve,
+    scipy_root,
+    scipy_root_processes,
+)
+from benchmarks._numpy_residual import (  # noqa: E402
+    numpy_args,
+    problem1_residual,
+    problem2_residual,
+    weighted_problem1_residual,
+)
 
 PROBLEMS = ("example1", "weighted", "example3")
 # Methods that use every core; all others are one-core methods (see the module docstring).
@@ -104,12 +87,6 @@ METHODS = (
 )
 # The floors: dockhomotopy's verified solutions per second over scipy hybr's.
 TARGETS = {"example1": 15.0, "weighted": 20.0}
-
-
-def anchors_for(problem, num: int, seed: int = 0) -> np.ndarray:
-    lo, hi = problem.default_anchor_box()
-    key = jax.random.PRNGKey(seed)
-    return np.asarray(jax.random.uniform(key, (num, problem.num_unknowns), minval=lo, maxval=hi))
 
 
 def _selected(only: set[str] | None, problem: str, method: str, side: str = "both") -> bool:
@@ -141,7 +118,7 @@ def setup(name: str):
 def run_example1(num: int, only, repeats: int, notes: list[str], side="both") -> list:
     problem, args = setup("example1")
     a = numpy_args(args)
-    anchors = anchors_for(problem, num)
+    anchors = np.asarray(dh.draw_anchors(problem, num, jax.random.PRNGKey(0)))
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
         (
@@ -198,7 +175,7 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
 def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str], side="both"):
     problem, args = setup("weighted")
     a = numpy_args(args)
-    anchors = anchors_for(problem, num)
+    anchors = np.asarray(dh.draw_anchors(problem, num, jax.random.PRNGKey(0)))
     outcomes = []
     if _selected(only, "weighted", "dockhomotopy", side):
         _log(f"weighted: dockhomotopy from {num} starts ...")
@@ -220,7 +197,7 @@ def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str],
 def run_example3(num: int, only, repeats: int, notes: list[str], side="both") -> list:
     problem, args = setup("example3")
     a = numpy_args(args)
-    anchors = anchors_for(problem, num)
+    anchors = np.asarray(dh.draw_anchors(problem, num, jax.random.PRNGKey(0)))
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
         ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr")),

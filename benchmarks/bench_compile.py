@@ -21,12 +21,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-try:
-    from . import _common
-    from ._common import table, write_json
-except ImportError:  # run as a script
-    import _common
-    from _common import table, write_json
+# `python benchmarks/bench_compile.py` puts benchmarks/ on the path, not the repository root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import _common  # noqa: E402
+from benchmarks._common import table, write_json  # noqa: E402
 
 CHILD = r"""
 import json, sys, time

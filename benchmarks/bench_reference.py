@@ -31,6 +31,7 @@ import argparse
 import sys
 import time
 import warnings
+from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -40,13 +41,12 @@ import optimistix as optx
 from scipy.optimize import minimize
 
 import dockhomotopy as dh
+from dockhomotopy._analysis import SAME_ROOT_RTOL  # ‖w − w'‖ ≤ 1e-6 (1 + ‖w'‖)
 
-try:
-    from . import _common
-    from ._common import table, write_json
-except ImportError:  # run as a script
-    import _common
-    from _common import table, write_json
+# `python benchmarks/bench_reference.py` puts benchmarks/ on the path, not the repository root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import _common  # noqa: E402
+from benchmarks._common import table, write_json  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -64,7 +64,6 @@ MULTIPLIER_BOX = 50.0  # d, e ~ U[-50, 50] (method B)
 TF_START = (0.1, 5.0)  # t_f ~ U(0.1, 5)
 TF_BOUNDS = (0.05, 20.0)  # SLSQP's bound on t_f
 VERIFY_TOL = 1e-11  # ‖F(w)‖₂ of a verified root
-SAME_ROOT_RTOL = 1e-6  # ‖w − w'‖ ≤ 1e-6 (1 + ‖w'‖)
 SLSQP_OPTIONS = {"maxiter": 300, "ftol": 1e-12}
 OPTX_STEPS = 200
 POLISH_STEPS = 8

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -28,14 +29,11 @@ import numpy as np
 
 import dockhomotopy as dh
 
-try:
-    from . import _common
-    from ._common import table, timed, write_json
-    from ._measure import verify
-except ImportError:  # run as a script
-    import _common
-    from _common import table, timed, write_json
-    from _measure import verify
+# `python benchmarks/bench_scaling.py` puts benchmarks/ on the path, not the repository root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import _common  # noqa: E402
+from benchmarks._common import table, timed, write_json  # noqa: E402
+from benchmarks._measure import verify  # noqa: E402
 
 BATCHES = (1, 16, 128, 1024, 8192)
 LINKS = (3, 6, 12, 24)

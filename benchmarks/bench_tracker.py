@@ -8,6 +8,8 @@ Writes results/tracker.json (tracker_quick.json with --quick).
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -15,12 +17,10 @@ import numpy as np
 
 import dockhomotopy as dh
 
-try:
-    from . import _common
-    from ._common import table, timed, write_json
-except ImportError:  # run as a script
-    import _common
-    from _common import table, timed, write_json
+# `python benchmarks/bench_tracker.py` puts benchmarks/ on the path, not the repository root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import _common  # noqa: E402
+from benchmarks._common import table, timed, write_json  # noqa: E402
 
 
 def brown(x, args=None):

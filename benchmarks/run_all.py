@@ -28,8 +28,8 @@ def main(argv=None):
     parser.add_argument("--skip", default="", help="comma-separated scripts to leave out")
     opts = parser.parse_args(argv)
     skip = {s.strip() for s in opts.skip.split(",") if s.strip()}
-    sys.path.insert(0, str(HERE))
-    from _common import machine
+    sys.path.insert(0, str(HERE.parent))
+    from benchmarks._common import machine
 
     print("Machine: " + ", ".join(f"{k}: {v}" for k, v in machine().items()) + "\n")
     failed = []

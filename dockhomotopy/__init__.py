@@ -1,14 +1,34 @@
 """dockhomotopy: optimal trajectories for a space robot docking with a moving target,
-found by probability-one homotopy curve tracking in JAX."""
+found by probability-one homotopy curve tracking in JAX.
+
+!!! warning "Importing dockhomotopy switches on float64 for the whole process"
+
+    `import dockhomotopy` calls `jax.config.update("jax_enable_x64", True)`: from then on
+    JAX's default float is float64 in every library of the process, not only here. Neither
+    optimistix nor diffrax changes global configuration on import; this package does, for a
+    reason. Its answers are claims checked to a fresh residual of 1e-10 (`RESIDUAL_TOL`),
+    and its trackers and anchor boxes are tuned in float64 (tolerances down to 1e-10),
+    which float32 (resolution 1.2e-7) cannot meet: without x64 every path would end
+    "unverified" or fail on rounding, and the package would silently report no solutions
+    rather than wrong ones. Switching inside `solve` would come too late: arrays made
+    before (anchors, `args`) would stay float32. So the switch is made once, at import,
+    and is the documented rule:
+
+    - arrays created before the import keep their dtype; new default floats are float64;
+    - code that must run in float32 should run dockhomotopy in a process of its own (or
+      pass explicit `dtype=jnp.float32` to its own arrays);
+    - the command line (`dockhomotopy ...`) runs in float64 by the same import.
+"""
 
 import jax as _jax
 
-# Answers are checked to 1e-10 residuals: the package computes in float64.
+# The rule of the module docstring: every answer is checked to 1e-10, so float64 is on.
 _jax.config.update("jax_enable_x64", True)
 
 # The homotopy tracker (problem-agnostic).
 # Experiments: many anchors, sweeps, analysis of what was found.
 from ._analysis import Solution as Solution
+from ._analysis import alpha_turns as alpha_turns
 from ._examples import example1 as example1
 from ._examples import example1_args as example1_args
 from ._examples import example2 as example2
@@ -47,6 +67,10 @@ from ._ocp import characteristic_scales as characteristic_scales
 from ._ocp import independent_problem as independent_problem
 from ._ocp import link_cosine_mass as link_cosine_mass
 from ._ocp import terminal_rank as terminal_rank
+from ._problem import AbstractProblem as AbstractProblem
+from ._reproduce import ReproducedCase as ReproducedCase
+from ._reproduce import ReproduceReport as ReproduceReport
+from ._reproduce import reproduce as reproduce
 from ._robots import AbstractRobot as AbstractRobot
 from ._robots import PlanarManipulator as PlanarManipulator
 from ._solve import BOUNDED_OPTIONS as BOUNDED_OPTIONS

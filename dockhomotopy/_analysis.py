@@ -1,15 +1,16 @@
 """What the roots reached from many anchors say: distinct solutions, their costs and types,
-and how they are related (mirror-image twins, 2 pi windings)."""
+how they are related (mirror-image twins, 2 pi windings), and the shape of a zero curve."""
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from typing import Any
 
 import numpy as np
 
+# A root is verified when a fresh evaluation of its residual has at most this 2-norm.
+RESIDUAL_TOL = 1e-10
 # Two roots are one solution when their unknown vectors agree to this relative tolerance.
 SAME_ROOT_RTOL = 1e-6
 
@@ -20,10 +21,10 @@ class Solution:
 
     **Attributes:**
 
-    - `w`: the unknowns (q_dot(0), multipliers, t_f), float64 `(N,)`.
-    - `t_f`: the final time.
-    - `cost`: the performance measure of its motion.
-    - `q_f`: the configuration at t_f, `(n,)`.
+    - `w`: the unknowns (for a docking problem q_dot(0), multipliers, t_f), float64 `(N,)`.
+    - `t_f`: the final time (`problem.final_time`; NaN for a problem without one).
+    - `cost`: the performance measure of its motion (`problem.cost`).
+    - `q_f`: the configuration at t_f (`problem.configuration`), `(n,)`.
     - `residual`: ||F(w)||_2 from a fresh evaluation.
     - `count`: how many anchors' curves reached it.
     - `kind`: "minimum", "saddle", "maximum" or "degenerate" (second-order check of the cost
@@ -46,7 +47,7 @@ class Solution:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "tf": self.t_f,
+            "tf": self.t_f if math.isfinite(self.t_f) else None,
             "cost": self.cost,
             "qf": [float(x) for x in self.q_f],
             "w": [float(x) for x in self.w],
@@ -80,19 +81,34 @@ def distinct_roots(ws: np.ndarray, rtol: float = SAME_ROOT_RTOL) -> list[np.ndar
     return [np.asarray(g, int) for g in groups]
 
 
-def relate(solutions: list[Solution], angular: np.ndarray, rtol: float = 1e-7) -> None:
+def _same_time(a: float, b: float, rtol: float) -> bool:
+    # Problems without a final time (NaN) compare as sharing it.
+    if math.isnan(a) and math.isnan(b):
+        return True
+    return math.isclose(a, b, rel_tol=rtol, abs_tol=rtol)
+
+
+def relate(solutions: list[Solution], angular, rtol: float = 1e-7) -> None:
     """Fills `Solution.related` in place.
 
-    Two solutions are "winding" relatives when they share t_f and their final configurations
-    differ only by multiples of 2 pi in the angular coordinates (`angular`, a boolean mask
-    over q), and "mirror" twins when they share t_f and cost but are otherwise different
-    motions (for the paper's arm with L1 = L2, exchanging theta1 and theta2).
+    Two solutions are "winding" relatives when they share t_f and their configurations
+    `q_f` differ only by multiples of 2 pi in the angular coordinates, and "mirror" twins
+    when they share a (finite) t_f and cost but are otherwise different motions (for the
+    paper's arm with L1 = L2, exchanging theta1 and theta2). Solutions of a problem without
+    a final time (NaN) share one, and are never mirror twins.
+
+    **Arguments:**
+
+    - `solutions`: the distinct solutions of one problem.
+    - `angular`: which entries of `q_f` are angles, a boolean sequence (`problem.angles`).
+    - `rtol`: the tolerance on t_f and cost.
     """
+    angular = np.asarray(angular, bool)
     for sol in solutions:
         sol.related = []
     for i, a in enumerate(solutions):
         for j, b in enumerate(solutions):
-            if i == j or not math.isclose(a.t_f, b.t_f, rel_tol=rtol, abs_tol=rtol):
+            if i == j or not _same_time(a.t_f, b.t_f, rtol):
                 continue
             diff = b.q_f - a.q_f
             turns = diff[angular] / (2 * math.pi)
@@ -105,27 +121,21 @@ def relate(solutions: list[Solution], angular: np.ndarray, rtol: float = 1e-7) -
             )
             if winding:
                 a.related.append((j, "winding"))
-            elif math.isclose(a.cost, b.cost, rel_tol=rtol, abs_tol=rtol):
+            elif math.isfinite(a.t_f) and math.isclose(a.cost, b.cost, rel_tol=rtol, abs_tol=rtol):
                 a.related.append((j, "mirror"))
 
 
-def angular_mask(problem) -> np.ndarray:
-    """Which configuration coordinates are angles (their names start with "theta")."""
-    robot = getattr(problem, "robot", None)
-    names = getattr(robot, "coordinate_names", ())
-    return np.asarray([str(name).startswith("theta") for name in names], bool)
+def alpha_turns(alpha) -> int:
+    """How often alpha turns back along a zero curve: the points where continuation in
+    alpha alone would have had to stop (the paper's Figure 7).
 
+    **Arguments:**
 
-def to_json(payload: Any) -> str:
-    """JSON with NumPy scalars and arrays converted."""
+    - `alpha`: alpha at the recorded points of one curve, in order, `(T,)`.
 
-    def default(x):
-        if isinstance(x, np.integer):
-            return int(x)
-        if isinstance(x, np.floating):
-            return float(x)
-        if isinstance(x, np.ndarray):
-            return x.tolist()
-        raise TypeError(f"not JSON serialisable: {type(x)}")
-
-    return json.dumps(payload, indent=2, default=default)
+    **Returns:** the number of sign changes of the steps in alpha (steps of zero are
+    passed over).
+    """
+    d = np.sign(np.diff(np.asarray(alpha)))
+    d = d[d != 0]
+    return int(np.sum(d[1:] != d[:-1]))

@@ -7,9 +7,14 @@ the new one, never a truncated one.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
 
 
 def check_writable(path, what: str = "output") -> Path:
@@ -94,3 +99,25 @@ def write_bytes(path, write) -> Path:
     **Returns:** `path` as a `Path`.
     """
     return _write_atomically(path, "wb", write)
+
+
+def _plain(x):
+    # NumPy scalars and arrays, and JAX arrays, as the numbers and lists JSON knows.
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return np.asarray(x).tolist()
+    raise TypeError(f"not JSON serialisable: {type(x)}")
+
+
+def json_text(payload: Any) -> str:
+    """`payload` as indented JSON text, with NumPy and JAX scalars and arrays as plain
+    numbers and lists: the one encoder of every JSON output (reports, sweeps, benchmarks).
+
+    **Arguments:**
+
+    - `payload`: dicts, lists, strings, numbers, None, NumPy or JAX values.
+
+    **Returns:** the JSON text. Raises `TypeError` for anything else.
+    """
+    return json.dumps(payload, indent=2, default=_plain)

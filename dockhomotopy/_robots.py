@@ -50,6 +50,11 @@ class AbstractRobot(eqx.Module):
         return tuple(f"q{i}" for i in range(self.num_coordinates))
 
     @property
+    def angles(self) -> tuple[bool, ...]:
+        """Which entries of q are angles (equal modulo 2 pi as poses); default none."""
+        return (False,) * self.num_coordinates
+
+    @property
     def output_names(self) -> tuple[str, ...]:
         """Names of the entries of r, used to label conditions and multipliers."""
         return tuple(f"r{i}" for i in range(self.num_outputs))
@@ -102,6 +107,10 @@ class PlanarManipulator(AbstractRobot):
     @property
     def coordinate_names(self) -> tuple[str, ...]:
         return ("x0", "y0") + tuple(f"theta{i + 1}" for i in range(self.num_links))
+
+    @property
+    def angles(self) -> tuple[bool, ...]:
+        return (False, False) + (True,) * self.num_links
 
     @property
     def output_names(self) -> tuple[str, ...]:

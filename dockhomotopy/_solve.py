@@ -17,18 +17,17 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
 
-from ._analysis import Solution, angular_mask, distinct_roots, relate, to_json
-from ._files import check_writable, write_text
+from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate
+from ._files import check_writable, json_text, write_text
 from ._homotopy._batch import track_batch
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
 from ._homotopy._results import TrackResult
 from ._ocp._bounds import Bounds
-from ._ocp._problem import second_order_kind
 from ._ocp._scaling import Scaling
-
-RESIDUAL_TOL = 1e-10
+from ._ocp._second_order import second_order_kind
+from ._problem import AbstractProblem, as_problem
 
 
 @dataclasses.dataclass
@@ -95,7 +94,7 @@ class SolveReport:
         return out
 
     def to_json(self) -> str:
-        return to_json(self.to_dict())
+        return json_text(self.to_dict())
 
     def summary(self) -> str:
         """A short plain-text table of the solutions."""
@@ -137,16 +136,69 @@ def draw_anchors(problem, num_anchors: int, key, anchor_box=None) -> jax.Array:
     return jax.random.uniform(key, (num_anchors, problem.num_unknowns), jnp.float64, low, high)
 
 
-@eqx.filter_jit
-def _verify(problem, ws, args):
-    res = jax.vmap(problem.residual, in_axes=(0, None))(ws, args)
-    ends = jax.vmap(problem.endpoint, in_axes=(0, None))(ws, args)
-    return jnp.linalg.norm(res, axis=1), ends
+class _Verdict(eqx.Module):
+    # What a fresh evaluation says of each end point, through the AbstractProblem interface.
+    residual: jax.Array
+    cost: jax.Array
+    t_f: jax.Array
+    q_f: jax.Array
+    admissible: jax.Array
 
 
 @eqx.filter_jit
-def _reduced_hessians(problem, ws, args):
+def _verify(problem: AbstractProblem, ws, args) -> tuple[jax.Array, _Verdict]:
+    def one(w):
+        return _Verdict(
+            problem.residual(w, args),
+            problem.cost(w, args),
+            problem.final_time(w, args),
+            problem.configuration(w, args),
+            problem.admissible(w, args),
+        )
+
+    verdict = jax.vmap(one)(ws)
+    return jnp.linalg.norm(verdict.residual, axis=1), verdict
+
+
+@eqx.filter_jit
+def _reduced_hessians(problem: AbstractProblem, ws, args):
     return jax.vmap(problem.reduced_hessian, in_axes=(0, None))(ws, args)
+
+
+def _distinct_solutions(ws, verified, norms, verdict) -> list[Solution]:
+    # One Solution per group of verified roots that agree, represented by its most accurate
+    # member, sorted by cost.
+    index = np.flatnonzero(verified)
+    t_f, cost, q_f = (np.asarray(x) for x in (verdict.t_f, verdict.cost, verdict.q_f))
+    solutions = []
+    for group in distinct_roots(ws[index]):
+        members = index[group]
+        rep = members[np.argmin(norms[members])]
+        solutions.append(
+            Solution(
+                w=ws[rep],
+                t_f=float(t_f[rep]),
+                cost=float(cost[rep]),
+                q_f=q_f[rep],
+                residual=float(norms[rep]),
+                count=int(members.size),
+                anchors=members,
+            )
+        )
+    solutions.sort(key=lambda s: s.cost)
+    return solutions
+
+
+def _classify(problem: AbstractProblem, solutions: list[Solution], args) -> None:
+    # The problem's optional second-order test, one compiled batch for all solutions.
+    if not solutions:
+        return
+    reps = jnp.asarray(np.stack([s.w for s in solutions]))
+    hessians = _reduced_hessians(problem, reps, args)
+    if hessians is None:
+        return
+    for s, h in zip(solutions, np.asarray(hessians)):
+        s.kind = second_order_kind(h)
 
 
 def solve(
@@ -170,16 +222,17 @@ def solve(
 
     **Arguments:**
 
-    - `problem`: a `DockingProblem` (anything with `residual(w, args)`, `num_unknowns`,
-        `default_anchor_box()`, `endpoint(w, args)` and, for the second-order check,
-        `reduced_hessian(w, args)`).
+    - `problem`: an [`dockhomotopy.AbstractProblem`][], e.g. a `DockingProblem`: its
+        residual, anchor box, cost, final time, configuration and angles, physical
+        admissibility and optional second-order test are all `solve` uses of it.
     - `args`: the problem's parameters.
     - `num_anchors`: how many anchors to draw (ignored when `anchors` is given).
     - `key`: `jax.random` key for the draw; default `PRNGKey(0)`, so results repeat.
     - `anchor_box`: see `draw_anchors`, in the unknowns' own units; default the problem's
-        `scaled_anchor_box()` in scaled units when scaled (q̇(0) in [-1, 1] units, the
-        multipliers in [-0.1, 0.1], t_f in [0.3, 1.75] time scales), else its
-        `default_anchor_box()` (q̇(0) and multipliers in [-1, 1], t_f in [0.5, 3]).
+        `scaled_anchor_box()` in scaled units when scaled, else its `default_anchor_box()`
+        (for a `DockingProblem`: q̇(0) in [-1, 1] units, the multipliers in [-0.1, 0.1],
+        t_f in [0.3, 1.75] time scales; unscaled, q̇(0) and multipliers in [-1, 1], t_f in
+        [0.5, 3]).
     - `anchors`: an explicit `(N, num_unknowns)` array of anchors (unscaled units) instead
         of a draw.
     - `options`: tracking options (`NormalFlow`); default `NormalFlow()` for the
@@ -187,20 +240,23 @@ def solve(
         step budget: bounded curves are long) for the bounded one.
     - `homotopy`: "fixed-point" (the paper's eq. 24, exactly), "bounded"
         (`BoundedHomotopy` on `bounds`: curves stay bounded by construction, answers with
-        a bound active get the code `at_bound`), or "auto": "bounded" for Problem 2
-        (kind 2), "fixed-point" otherwise.
+        a bound active get the code `at_bound`), or "auto": the problem's
+        `default_homotopy` ("bounded" for Problem 2, "fixed-point" otherwise).
     - `scaling`: a `Scaling`, True (the problem's own `problem.scaling(args)`), False/None
-        (track F itself), or "auto": scaled for Problem 2, unscaled otherwise. Roots are the
-        same either way; the curves, and so which roots are reached, differ.
+        (track F itself), or "auto": the problem's `default_scaling` (scaled for Problem 2,
+        unscaled otherwise). Roots are the same either way; the curves, and so which roots
+        are reached, differ.
     - `bounds`: the `Bounds` of the bounded homotopy (default `Bounds()`).
     - `residual_tol`: the largest ||F(w)|| of a verified solution.
     - `classify`: run the second-order check on each distinct solution.
     - `width`, `devices`: as for `track_batch` (batches spread over all devices).
 
     **Returns:** a `SolveReport`. Every solution in it was verified by a fresh evaluation
-    of the residual outside the tracker; a path that fails verification is counted as a
-    failure, never as a solution.
+    of the residual outside the tracker, and is admissible (`problem.admissible`: t_f > 0
+    for a docking problem); a path that fails verification is counted as a failure, never
+    as a solution.
     """
+    problem = as_problem(problem)
     plan = _plan(problem, args, homotopy, scaling, bounds)
     if options is None:
         options = BOUNDED_OPTIONS if plan.name == "bounded" else None
@@ -225,43 +281,22 @@ def solve(
         y = r.curve.y
         y = jnp.concatenate([y[..., :1], plan.from_scaled(y[..., 1:])], axis=-1)
         r = eqx.tree_at(lambda t: t.curve.y, r, y)
-    norms, ends = _verify(problem, r.w, args)
+    norms, verdict = _verify(problem, r.w, args)
     norms = np.asarray(norms)
-    t_f = np.asarray(ends.t_f)
     success = np.asarray(r.success)
     finite = np.isfinite(norms) & np.all(np.isfinite(np.asarray(r.w)), axis=1)
     root = success & finite & (norms <= residual_tol)
-    verified = root & (t_f > 0)
+    verified = root & np.asarray(verdict.admissible)
 
     results = r.counts()
     results["successful"] = int(verified.sum())
     results["unverified"] = int((success & ~root).sum())
     results["nonphysical"] = int((root & ~verified).sum())
 
-    ws = np.asarray(r.w)
-    index = np.flatnonzero(verified)
-    solutions = []
-    q_f, cost = np.asarray(ends.q_f), np.asarray(ends.cost)
-    for group in distinct_roots(ws[index]):
-        members = index[group]
-        rep = members[np.argmin(norms[members])]
-        solutions.append(
-            Solution(
-                w=ws[rep],
-                t_f=float(t_f[rep]),
-                cost=float(cost[rep]),
-                q_f=q_f[rep],
-                residual=float(norms[rep]),
-                count=int(members.size),
-                anchors=members,
-            )
-        )
-    solutions.sort(key=lambda s: s.cost)
-    if classify and solutions and hasattr(problem, "reduced_hessian"):
-        reps = jnp.asarray(np.stack([s.w for s in solutions]))
-        for s, h in zip(solutions, np.asarray(_reduced_hessians(problem, reps, args))):
-            s.kind = second_order_kind(h)
-    relate(solutions, angular_mask(problem))
+    solutions = _distinct_solutions(np.asarray(r.w), verified, norms, verdict)
+    if classify:
+        _classify(problem, solutions, args)
+    relate(solutions, problem.angles)
     return SolveReport(
         anchors=int(anchors.shape[0]),
         reached=int(verified.sum()),
@@ -289,6 +324,7 @@ def _draw(problem, plan, num_anchors, key, anchor_box):
 def solve_anchors(problem, args, num_anchors: int, key, **solve_kwargs) -> jax.Array:
     """The anchors `solve(problem, args, num_anchors=..., key=key, **solve_kwargs)` draws,
     in the unknowns' own (unscaled) units: `Float[Array, "N num_unknowns"]`."""
+    problem = as_problem(problem)
     plan = _plan(
         problem,
         args,
@@ -326,19 +362,18 @@ class _Plan:
         return w if self.scaling is None else self.scaling.from_scaled(w)
 
 
-def _plan(problem, args, homotopy, scaling, bounds) -> _Plan:
+def _plan(problem: AbstractProblem, args, homotopy, scaling, bounds) -> _Plan:
     # Which map is tracked, in which units: checked before any work starts.
-    kind = getattr(problem, "kind", 1)
     if homotopy not in ("auto", "fixed-point", "bounded"):
         raise ValueError(f"homotopy must be 'auto', 'fixed-point' or 'bounded', got {homotopy!r}")
     if homotopy == "auto":
-        homotopy = "bounded" if kind == 2 else "fixed-point"
+        homotopy = problem.default_homotopy
     if isinstance(scaling, str):
         if scaling != "auto":
             raise ValueError(
                 f"scaling must be a Scaling, True, False, None or 'auto', got {scaling!r}"
             )
-        scaling = kind == 2
+        scaling = problem.default_scaling
     if scaling is True:
         if not hasattr(problem, "scaling"):
             raise ValueError("scaling=True needs a problem with a `scaling(args)` method")
@@ -413,7 +448,7 @@ class SweepTable:
     def to_json(self, path=None) -> str:
         """The table (meta, parameter, rows, summaries) as JSON text, also written to
         `path` atomically when given."""
-        text = to_json(
+        text = json_text(
             {
                 "meta": self.meta,
                 "parameter": self.parameter,
@@ -460,7 +495,7 @@ def _settings(parameter, values, num_anchors, key, continuation, solve_kwargs, m
         "key": np.asarray(jax.random.key_data(key)).ravel().tolist(),
         "continuation": bool(continuation),
         "solve_kwargs": {k: describe(v) for k, v in sorted(solve_kwargs.items())},
-        "meta": json.loads(to_json(meta or {})),
+        "meta": json.loads(json_text(meta or {})),
     }
 
 

@@ -14,15 +14,12 @@ import numpy as np
 import pytest
 
 import dockhomotopy as dh
+from benchmarks import _numpy_residual as nr
+from benchmarks import bench_scaling
 
-pytest.importorskip("scipy")
-
+# scipy is in the `test` extra: without it these tests fail rather than skip.
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
-sys.path.insert(0, str(BENCH))
-
-import _numpy_residual as nr  # noqa: E402
-import bench_scaling  # noqa: E402
 
 
 def _random_points(problem, num, seed):

@@ -1,6 +1,7 @@
 """`solve`, `sweep`, verification of every reported solution, sharding over devices, and
 derivatives of solutions by the implicit function theorem."""
 
+import json
 import os
 import subprocess
 import sys
@@ -17,8 +18,29 @@ from dockhomotopy._homotopy._implicit import forward_differentiable
 from tests.helpers import brown
 
 
-class BrownProblem(eqx.Module):
-    """A stand-in problem: Brown's function shifted by args["c"]; 'q_f' is w, 't_f' is w[-1]."""
+class BrownProblem(dh.AbstractProblem):
+    """A stand-in problem: Brown's function shifted by args["c"]; its configuration is w, its
+    final time w[-1] (admissible when positive), its cost |w|^2."""
+
+    @property
+    def num_unknowns(self):
+        return 5
+
+    def residual(self, w, args):
+        return brown(w) - args["c"]
+
+    def cost(self, w, args):
+        return jnp.sum(w**2)
+
+    def final_time(self, w, args):
+        return w[-1]
+
+    def admissible(self, w, args):
+        return w[-1] > 0
+
+
+class LegacyBrownProblem(eqx.Module):
+    """The same problem in the duck-typed interface of earlier releases (`endpoint`)."""
 
     num_unknowns: int = 5
 
@@ -30,6 +52,32 @@ class BrownProblem(eqx.Module):
 
     def endpoint(self, w, args):
         return dh.Endpoint(q_f=w, qdot_f=w, t_f=w[-1], cost=jnp.sum(w**2), ok=jnp.array(True))
+
+
+class PolarPoint(dh.AbstractProblem):
+    """Not a docking problem: the polar coordinates (r, theta) of the point (1, 1), for a
+    joint that may turn at most one and a half turns either way. Its roots are r = sqrt(2),
+    theta = pi/4 + 2 pi k (admissible for |theta| <= 3 pi) and r = -sqrt(2), theta = 5 pi/4
+    + 2 pi k (not); theta is an angle, and there is no cost, time or second-order test."""
+
+    @property
+    def num_unknowns(self):
+        return 2
+
+    @property
+    def unknown_names(self):
+        return ["r", "theta"]
+
+    def residual(self, w, args):
+        r, theta = w
+        return jnp.stack([r * jnp.cos(theta), r * jnp.sin(theta)]) - args
+
+    @property
+    def angles(self):
+        return (False, True)
+
+    def admissible(self, w, args):
+        return (w[0] > 0) & (jnp.abs(w[1]) <= 3 * jnp.pi)
 
 
 def brown_args(c=0.0):
@@ -102,6 +150,60 @@ def test_deduplicates_and_relates():
         for j in range(i):
             assert np.linalg.norm(ws[i] - ws[j]) > 1e-6
     np.testing.assert_allclose(report.best.w, np.ones(5), atol=1e-10)
+
+
+def test_solve_a_problem_that_is_not_docking():
+    # Anchors beside three roots a whole turn apart in theta, the last beyond the joint limit.
+    anchors = np.array([[1.3, 0.7], [1.5, 0.8 + 2 * np.pi], [1.4, 0.8 + 4 * np.pi]])
+    report = dh.solve(PolarPoint(), jnp.ones(2), anchors=anchors)
+    assert sum(report.results.values()) == 3
+    assert report.reached == 2 and report.results["nonphysical"] == 1
+    a, b = sorted(report.solutions, key=lambda s: s.w[1])
+    for s in (a, b):
+        assert s.residual <= 1e-10 and s.kind == "unchecked" and s.count == 1
+        np.testing.assert_allclose(s.w[0], np.sqrt(2), rtol=1e-10)
+    np.testing.assert_allclose([a.w[1], b.w[1]], [np.pi / 4, np.pi / 4 + 2 * np.pi], rtol=1e-10)
+    (index_b,) = [i for i, s in enumerate(report.solutions) if s is b]
+    assert a.related == [(index_b, "winding")]
+    payload = json.loads(report.to_json())
+    assert [s["tf"] for s in payload["solutions"]] == [None, None]
+
+
+def test_a_problem_of_the_earlier_interface_warns_and_means_the_same():
+    # `solve` sees a problem only through `as_problem`: the wrapped duck-typed problem must
+    # answer every question as its AbstractProblem twin does.
+    from dockhomotopy._problem import as_problem
+    from dockhomotopy._solve import _verify
+
+    with pytest.warns(DeprecationWarning, match="AbstractProblem"):
+        old = as_problem(LegacyBrownProblem())
+    new = as_problem(BrownProblem())
+    assert new is as_problem(new)
+    ws = jnp.asarray(np.random.default_rng(0).uniform(-2, 2, (6, 5)))
+    for a, b in zip(
+        jax.tree.leaves(_verify(old, ws, brown_args())),
+        jax.tree.leaves(_verify(new, ws, brown_args())),
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert old.unknown_names == new.unknown_names and old.angles == new.angles
+    np.testing.assert_array_equal(old.default_anchor_box(), new.default_anchor_box())
+    with pytest.raises(TypeError, match="AbstractProblem"):
+        dh.solve(object(), brown_args(), num_anchors=8)
+
+
+def test_importing_the_package_switches_on_float64():
+    # The documented rule (dockhomotopy/__init__.py): arrays made before the import keep
+    # their dtype; afterwards the default float is float64, process-wide.
+    code = (
+        "import jax, jax.numpy as jnp; before = jnp.ones(1); "
+        "assert not jax.config.jax_enable_x64; import dockhomotopy; "
+        "print(before.dtype, jnp.ones(1).dtype, jax.config.jax_enable_x64)"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["float32", "float64", "True"]
+    assert "jax_enable_x64" in dh.__doc__
 
 
 def test_relations():

@@ -16,5 +16,7 @@ from ._rank import independent_problem as independent_problem
 from ._rank import terminal_rank as terminal_rank
 from ._scaling import Scaling as Scaling
 from ._scaling import characteristic_scales as characteristic_scales
+from ._second_order import reduced_hessian as reduced_hessian
+from ._second_order import second_order_kind as second_order_kind
 from ._shooting import Shooting as Shooting
 from ._trivial import TrivialDockingProblem as TrivialDockingProblem

@@ -8,10 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, PyTree, Scalar
 
+from .._problem import AbstractProblem
 from .._robots import AbstractRobot
 from .._targets import AbstractTarget, as_target
 from ._euler_lagrange import AbstractLagrangian, EulerLagrange, SquaredSpeed, as_lagrangian
 from ._scaling import Scaling, derived_scaling
+from ._second_order import reduced_hessian, second_order_kind
 from ._shooting import Shooting
 
 
@@ -75,7 +77,7 @@ def _rows(x: Array, indices: tuple[int, ...]) -> Array:
     return jnp.stack([x[i] for i in indices])
 
 
-class DockingProblem(eqx.Module):
+class DockingProblem(AbstractProblem):
     """The paper's docking problem as a residual F(w) whose roots are the extremals.
 
     A robot with kinematics r = f(q) starts at q(0) = C₀ and must meet a moving target
@@ -504,15 +506,38 @@ class DockingProblem(eqx.Module):
             ts = jnp.linspace(0.0, 1.0, ts) * unknowns.t_f
         return self.extremal_trajectory(unknowns.qdot0, unknowns.t_f, args, ts)
 
-    def reduced_hessian(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, "k k"]:
-        """The Hessian of the cost on the terminal-constraint set at a root w.
+    def final_time(self, w: Float[Array, " N"], args: PyTree) -> Scalar:
+        """t_f, the last unknown."""
+        del args
+        return w[-1]
 
-        Extremals from C₀ are parametrised by z = (q̇(0), t_f). At a root, with the
-        multipliers d, e of w, this is Zᵀ ∇²ℒ Z where ℒ(z) = L(z) − d·F(z) − e·G(z) and
-        the columns of Z span the null space of the constraint Jacobian ∂(F, G)/∂z.
-        Second-order conditions are invariant under the change of coordinates
-        (q̇(0), t_f) ↦ (q_f, t_f), so this classifies the root on the constraint set in
-        (q_f, t_f) as well.
+    def configuration(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, " n"]:
+        """q(t_f), where two roots are compared (see `angles`)."""
+        return self.endpoint(w, args).q_f
+
+    @property
+    def angles(self) -> tuple[bool, ...]:
+        """Which coordinates of q are angles: the robot's `angles`."""
+        return tuple(self.robot.angles)
+
+    def admissible(self, w: Float[Array, " N"], args: PyTree) -> Bool[Array, ""]:
+        """Whether the root moves forward in time: t_f > 0."""
+        return self.final_time(w, args) > 0
+
+    @property
+    def default_homotopy(self) -> str:
+        """The bounded map for Problem 2 (under the paper's map most of its curves run off to
+        roots at infinity), the fixed-point map (the paper's eq. 24) for Problem 1."""
+        return "bounded" if self.kind == 2 else "fixed-point"
+
+    @property
+    def default_scaling(self) -> bool:
+        """Problem 2 is tracked in its own units (`scaling(args)`), Problem 1 unscaled."""
+        return self.kind == 2
+
+    def reduced_hessian(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, "k k"]:
+        """The Hessian of the cost on the terminal-constraint set at a root w: see
+        `dockhomotopy._ocp._second_order.reduced_hessian`.
 
         **Arguments:**
 
@@ -524,29 +549,7 @@ class DockingProblem(eqx.Module):
         The reduced Hessian, k × k with k = n + 1 − (number of conditions) (assuming
         independent conditions).
         """
-        qdot0, d, e, t_f = self.split(w)
-        n = self.num_coordinates
-        z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
-
-        def constraints(z_):
-            end = self.flow(z_[:n], z_[n], args)
-            return jnp.concatenate(
-                [
-                    self.pose_conditions(end.q_f, end.t_f, args),
-                    self.velocity_conditions(end.q_f, end.qdot_f, end.t_f, args),
-                ]
-            )
-
-        def lagrangian(z_):
-            return self.flow(z_[:n], z_[n], args).cost - jnp.concatenate([d, e]) @ constraints(z_)
-
-        hessian = jax.jacfwd(jax.jacfwd(lagrangian))(z)
-        jac = jax.jacfwd(constraints)(z)
-        _, s, vt = jnp.linalg.svd(jac, full_matrices=True)
-        rank = self.num_conditions
-        basis = vt[rank:].T
-        hessian = 0.5 * (hessian + hessian.T)
-        return basis.T @ hessian @ basis
+        return reduced_hessian(self, w, args)
 
     def classify(self, w: Float[Array, " N"], args: PyTree, rtol: float = 1e-7) -> str:
         """Whether a root is a minimum, a maximum or a saddle of the cost on the constraint set.
@@ -568,23 +571,6 @@ class DockingProblem(eqx.Module):
         sign change).
         """
         return second_order_kind(np.asarray(_reduced_hessian(self, jnp.asarray(w), args)), rtol)
-
-
-def second_order_kind(hessian: Float[np.ndarray, "k k"], rtol: float = 1e-7) -> str:
-    """ "minimum", "maximum", "saddle" or "degenerate" from a reduced Hessian's eigenvalues
-    (those below `rtol` times the largest in magnitude count as zero)."""
-    eig = np.linalg.eigvalsh(0.5 * (hessian + hessian.T))
-    if eig.size == 0:
-        return "minimum"
-    scale = max(float(np.max(np.abs(eig))), 1e-300)
-    positive, negative = eig > rtol * scale, eig < -rtol * scale
-    if positive.any() and negative.any():
-        return "saddle"
-    if positive.all():
-        return "minimum"
-    if negative.all():
-        return "maximum"
-    return "degenerate"
 
 
 @eqx.filter_jit

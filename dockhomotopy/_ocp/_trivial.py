@@ -1,16 +1,20 @@
 """The trivial cases m = n + 1 and 2m = n + 1: the terminal conditions alone fix (q_f, t_f)."""
 
+import math
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Array, Float, PyTree
+from jaxtyping import Array, Bool, Float, PyTree, Scalar
 
+from .._problem import AbstractProblem
 from ._problem import DockingProblem, Endpoint, Trajectory
+from ._rank import TerminalRank, terminal_rank
 
 
-class TrivialDockingProblem(eqx.Module):
+class TrivialDockingProblem(AbstractProblem):
     """A docking problem whose terminal conditions form a square system (eq. 8).
 
     When m = n + 1 (Problem 1) or m + m_v = n + 1 (Problem 2), the conditions
@@ -121,6 +125,89 @@ class TrivialDockingProblem(eqx.Module):
             ts = jnp.linspace(0.0, 1.0, ts) * z[-1]
         return self.problem.extremal_trajectory(z[:-1], z[-1], args, ts)
 
-    def cost(self, z: Float[Array, " n+1"], args: PyTree):
+    def cost(self, z: Float[Array, " n+1"], args: PyTree) -> Scalar:
         """The cost ∫φ dt of the extremal z."""
         return self.endpoint(z, args).cost
+
+    def final_time(self, z: Float[Array, " n+1"], args: PyTree) -> Scalar:
+        """t_f, the last unknown."""
+        del args
+        return z[-1]
+
+    def configuration(self, z: Float[Array, " n+1"], args: PyTree) -> Float[Array, " n"]:
+        """q(t_f)."""
+        return self.endpoint(z, args).q_f
+
+    @property
+    def angles(self) -> tuple[bool, ...]:
+        """Which coordinates of q are angles: the robot's `angles`."""
+        return self.problem.angles
+
+    def admissible(self, z: Float[Array, " n+1"], args: PyTree) -> Bool[Array, ""]:
+        """t_f > 0."""
+        return self.final_time(z, args) > 0
+
+    def final_time_curve(
+        self,
+        qdot0: Float[Array, " n"],
+        t_f: float,
+        args: PyTree,
+        *,
+        through: tuple[float, ...] = (),
+        span: tuple[float, float] = (0.75, 3.0),
+        step: float = 0.05,
+        tol: float = 1e-10,
+    ) -> tuple[TerminalRank, list[dict]]:
+        """The curve of solutions of a rank-deficient square system, followed in t_f.
+
+        Where the terminal conditions are dependent (the paper's Example 2), the square
+        system has a curve of solutions, not isolated ones. At the solution `(qdot0, t_f)`
+        this finds which conditions are dependent; then, for fixed t_f stepped away from
+        `t_f` in both directions, it solves the independent ones for q̇(0) by
+        Levenberg–Marquardt from the previous point (natural-parameter continuation in t_f)
+        and keeps each point where all the conditions hold to `tol`. A branch ends where
+        they stop holding (the curve turned back in t_f, or the solve lost it).
+
+        **Arguments:**
+
+        - `qdot0`, `t_f`: a solution of the square system.
+        - `args`: the problem parameters.
+        - `through`: more final times to visit on the way (e.g. one a paper prints).
+        - `span`: the smallest and largest t_f to go to.
+        - `step`: the step in t_f.
+        - `tol`: the largest ‖F‖ of a point on the curve.
+
+        **Returns:**
+
+        `(rank, points)`: the [`dockhomotopy.TerminalRank`][] at the solution, and the
+        points, dicts with `tf`, `cost` and `residual` (of all the conditions), sorted by
+        t_f.
+        """
+        rank = terminal_rank(self.problem, qdot0, t_f, args)
+        names = self.problem.condition_names
+        keep = jnp.array([i for i, name in enumerate(names) if name not in rank.dependent])
+        solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12)
+
+        @jax.jit
+        def solve_at(qdot0, t_f):
+            fn = lambda q, t: self.residual(jnp.append(q, t), args)[keep]
+            sol = optx.least_squares(fn, solver, qdot0, t_f, max_steps=100, throw=False)
+            z = jnp.append(sol.value, t_f)
+            return sol.value, jnp.linalg.norm(self.residual(z, args)), self.cost(z, args)
+
+        t0 = float(t_f)
+        points = []
+        for stop, sign in ((span[0], -1.0), (span[1], 1.0)):
+            grid = list(np.arange(t0, stop + sign * 1e-9, sign * step)[1:])
+            extra = [t for t in through if (t - t0) * sign > 0]
+            if extra:
+                grid = sorted(grid + extra, reverse=sign < 0)
+            q = jnp.asarray(qdot0)
+            for t in [t0] + grid:
+                q, norm, cost = solve_at(q, jnp.asarray(t))
+                norm = float(norm)
+                if not (math.isfinite(norm) and norm <= tol):
+                    break
+                points.append({"tf": float(t), "cost": float(cost), "residual": norm})
+        unique = {round(p["tf"], 12): p for p in points}
+        return rank, [unique[k] for k in sorted(unique)]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import dockhomotopy as dh
 from dockhomotopy._examples import (
     example1,
     example1_args,
@@ -86,16 +87,13 @@ def test_example1_classify_finds_saddles(example1_roots):
 
 @pytest.fixture(scope="module")
 def example1_tracked():
-    dockhomotopy = pytest.importorskip("dockhomotopy")
-    if not hasattr(dockhomotopy, "track_batch"):
-        pytest.skip("the tracker is not available")
     problem, _ = example1()
     low, high = problem.default_anchor_box()
     anchors = jnp.asarray(np.random.default_rng(1).uniform(low, high, (256, problem.num_unknowns)))
     out = {}
     for beta in (45.0, -135.0):
         args = example1_args(beta)
-        out[beta] = (args, dockhomotopy.track_batch(problem.residual, anchors, args))
+        out[beta] = (args, dh.track_batch(problem.residual, anchors, args))
     return problem, out
 
 
