@@ -75,11 +75,11 @@ from ._robots import AbstractRobot as AbstractRobot
 from ._robots import PlanarManipulator as PlanarManipulator
 from ._solve import BOUNDED_OPTIONS as BOUNDED_OPTIONS
 from ._solve import SolveReport as SolveReport
-from ._solve import SweepTable as SweepTable
 from ._solve import draw_anchors as draw_anchors
 from ._solve import solve as solve
 from ._solve import solve_anchors as solve_anchors
-from ._solve import sweep as sweep
+from ._sweep import SweepTable as SweepTable
+from ._sweep import sweep as sweep
 from ._targets import AbstractTarget as AbstractTarget
 from ._targets import FunctionTarget as FunctionTarget
 from ._targets import LinearTarget as LinearTarget

@@ -305,28 +305,21 @@ def _run_reproduce(ns) -> int:
 # ----------------------------------------------------------------------------- the parser
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog="dockhomotopy",
-        description="Optimal trajectories for a space robot docking with a moving target, by "
-        "probability-one homotopy. Set JAX_COMPILATION_CACHE_DIR to "
-        "reuse compiled solvers between runs.",
+def _common_options(p, anchors_default, anchors_help) -> None:
+    p.add_argument(
+        "--anchors", type=_positive_int, default=anchors_default, metavar="N", help=anchors_help
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {dh.__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        metavar="S",
+        help="seed of the random anchors (default 0); results repeat for a seed",
+    )
 
-    def common(p, anchors_default, anchors_help):
-        p.add_argument(
-            "--anchors", type=_positive_int, default=anchors_default, metavar="N", help=anchors_help
-        )
-        p.add_argument(
-            "--seed",
-            type=_seed,
-            default=0,
-            metavar="S",
-            help="seed of the random anchors (default 0); results repeat for a seed",
-        )
 
+def _add_reproduce(sub) -> None:
+    """The `reproduce` command and its options."""
     p = sub.add_parser(
         "reproduce",
         help="reproduce the paper's Examples 1-3 and Figures 3-7",
@@ -339,7 +332,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", required=True, metavar="DIR", help="directory for the results (created if missing)"
     )
-    common(
+    _common_options(
         p, None, f"anchors per case (default {DEFAULT_ANCHORS}, or {QUICK_ANCHORS} with --quick)"
     )
     p.add_argument(
@@ -350,6 +343,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(run=_run_reproduce)
 
+
+def _add_solve(sub) -> None:
+    """The `solve` command and its options."""
     p = sub.add_parser(
         "solve",
         help="solve one example from many random anchors",
@@ -372,7 +368,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="DEG",
         help="Example 1's target orientation in degrees (default 45); Example 1 only",
     )
-    common(p, DEFAULT_ANCHORS, f"number of random anchors (default {DEFAULT_ANCHORS})")
+    _common_options(p, DEFAULT_ANCHORS, f"number of random anchors (default {DEFAULT_ANCHORS})")
     p.add_argument(
         "--json",
         action="store_true",
@@ -387,6 +383,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(run=_run_solve)
 
+
+def _add_sweep(sub) -> None:
+    """The `sweep` command and its options."""
     p = sub.add_parser(
         "sweep",
         help="solve Example 1 over a range of beta",
@@ -401,7 +400,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="START:STOP:STEP",
         help="the beta values in degrees, e.g. -180:180:15",
     )
-    common(p, 64, "fresh random anchors per beta (default 64)")
+    _common_options(p, 64, "fresh random anchors per beta (default 64)")
     p.add_argument(
         "--continuation",
         action="store_true",
@@ -427,6 +426,19 @@ def _parser() -> argparse.ArgumentParser:
         help="also plot t_f and cost of the best solution against beta to this PNG",
     )
     p.set_defaults(run=_run_sweep)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="dockhomotopy",
+        description="Optimal trajectories for a space robot docking with a moving target, by "
+        "probability-one homotopy. Set JAX_COMPILATION_CACHE_DIR to "
+        "reuse compiled solvers between runs.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {dh.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in (_add_reproduce, _add_solve, _add_sweep):
+        add(sub)
     return parser
 
 

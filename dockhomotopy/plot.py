@@ -18,6 +18,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from ._analysis import alpha_turns
+
 __all__ = ["robot_snapshots", "zero_curve", "solution_histogram", "sweep_plot"]
 
 
@@ -190,10 +192,7 @@ def zero_curve(
         raise ValueError(f"zero_curve: the curve has {count} recorded point(s); need at least 2")
     s, y = s[:count], y[:count]
     alpha = y[:, 0]
-    # A turning point in alpha is where continuation in alpha would have had to stop.
-    dalpha = np.sign(np.diff(alpha))
-    dalpha = dalpha[dalpha != 0]
-    turns = int(np.sum(dalpha[1:] != dalpha[:-1]))
+    turns = alpha_turns(alpha)
 
     fig, ax = _axes(ax, (7.0, 4.5))
     ax.plot(s, alpha, "-", color="tab:blue", lw=1.5, label="alpha")

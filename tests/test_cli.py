@@ -57,14 +57,26 @@ def test_solve_json(solve_json):
 
 
 def test_solve_beta_and_text_output(solve_json):
-    # Same shapes as the fixture: no recompilation, only a new beta.
-    code, out, err = run(["solve", "--example", "1", "--beta", "-135", "--anchors", "8"])
+    # Same shapes as the fixture: no recompilation, only a new beta. The table is the
+    # report's summary: its numbers are the JSON's.
+    argv = ["solve", "--example", "1", "--beta", "-135", "--anchors", "8"]
+    code, out, err = run(argv + ["--json"])
     assert code == 0, err
-    assert out.startswith("Example 1 (Problem 1, beta = -135 deg)")
-    assert "anchors reached a verified solution" in out
-    best = out.splitlines()[3].split()
-    assert float(best[1]) == pytest.approx(TF_BETA_M135, abs=1e-5)
-    assert "tracking 8 anchors" in err
+    payload = json.loads(out)
+    best = payload["solutions"][0]
+    assert best["tf"] == pytest.approx(TF_BETA_M135, abs=1e-5)
+    code, text, err = run(argv)
+    assert code == 0, err
+    rows = [line.split() for line in text.splitlines()[3:]]
+    assert len(rows) == len(payload["solutions"])
+    for row, s in zip(rows, payload["solutions"]):
+        assert [float(row[1]), float(row[2]), int(row[3]), row[5]] == [
+            pytest.approx(s["tf"], abs=1e-6),
+            pytest.approx(s["cost"], abs=1e-6),
+            s["count"],
+            s["kind"],
+        ]
+    assert f"{payload['reached']}/{payload['anchors']}" in text.splitlines()[1]
 
 
 def test_solve_writes_a_plot(solve_json, tmp_path):
@@ -349,16 +361,28 @@ def test_reproduce_results_json(reproduced):
     assert len(zero["s"]) == zero["points"] == len(zero["alpha"])
 
 
-def test_reproduce_prints_the_comparison(reproduced):
+def test_reproduce_prints_the_report(reproduced):
+    # The command prints the report's table and notes, and results.md holds the same: the
+    # numbers in the text are those of results.json.
     out, stdout, err = reproduced
-    for case in _paper.CASES:
-        assert case.label in stdout
-    for printed in ("2.183", "0.977", "0.996"):
-        assert printed in stdout
-    assert "swapped or mislabelled" in stdout
-    assert "rank 5 of 6" in stdout
+    payload = json.loads((out / "results.json").read_text())
+    flat = " ".join(stdout.split())
     markdown = (out / "results.md").read_text()
-    assert "| case |" in markdown and "swapped or mislabelled" in markdown
+    assert len(payload["notes"]) == 5
+    for note in payload["notes"]:
+        assert " ".join(note.split()) in flat
+        assert note in markdown
+    table = stdout.splitlines()[3:7]
+    for line, case in zip(table, payload["cases"].values()):
+        best = case["report"]["solutions"][0]
+        assert line.startswith(case["label"])
+        cells = line[len(case["label"]) :].split()
+        assert float(cells[2]) == pytest.approx(best["tf"], abs=1e-6)
+        assert float(cells[3]) == pytest.approx(best["cost"], abs=1e-4)
+        assert cells[4] == best["kind"]
+        assert cells[5] == f"{case['report']['reached']}/{case['report']['anchors']}"
+        assert cells[0] == str(case["figure"])
+        assert (cells[1] == "-") == (case["paper_tf"] is None)
+        assert f"| {case['label']} |" in markdown
     for name in REPRODUCE_FILES:
         assert f"({name})" in markdown
-    assert "[6/6] figures" in err

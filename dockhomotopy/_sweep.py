@@ -1,0 +1,237 @@
+"""Sweeps: `solve` at each value of a parameter carried in `args`, one compiled solver for
+all, written as it goes and resumable."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import PyTree
+
+from ._files import check_writable, json_text, write_text
+from ._solve import SolveReport, solve, solve_anchors
+
+
+@dataclasses.dataclass
+class SweepTable:
+    """One row per (parameter value, solution), plus one summary per parameter value.
+
+    **Attributes:**
+
+    - `parameter`: the swept parameter's name.
+    - `rows`: dicts with the parameter value, `rank` (0 = lowest cost), `tf`, `cost`,
+        `count`, `kind`, `residual`, and `qf_0`, `qf_1`, ...
+    - `summaries`: per value: `anchors`, `reached`, `results`, and `solutions_w`, the
+        unknowns of each solution (what a resumed continuation sweep starts from).
+    - `reports`: the `SolveReport` of each value tracked in this call (values read back
+        by a resumed sweep have none).
+    - `meta`: the settings the sweep was run with (`sweep` fills it; a resumed sweep must
+        match them).
+    """
+
+    parameter: str
+    rows: list[dict]
+    summaries: list[dict]
+    reports: list[SolveReport]
+    meta: dict = dataclasses.field(default_factory=dict)
+
+    def best(self) -> list[dict]:
+        """The lowest-cost row of each parameter value."""
+        return [r for r in self.rows if r["rank"] == 0]
+
+    def csv_text(self) -> str:
+        """The rows as CSV text (only the parameter's name in the header when empty)."""
+        if not self.rows:
+            return f"{self.parameter}\n"
+        buffer = io.StringIO(newline="")
+        writer = csv.DictWriter(buffer, fieldnames=list(self.rows[0].keys()))
+        writer.writeheader()
+        writer.writerows(self.rows)
+        return buffer.getvalue()
+
+    def to_csv(self, path) -> Path:
+        """Writes the rows to `path` as CSV, atomically (an interrupted write leaves the
+        old file). **Returns:** the path."""
+        return write_text(path, self.csv_text())
+
+    def to_json(self, path=None) -> str:
+        """The table (meta, parameter, rows, summaries) as JSON text, also written to
+        `path` atomically when given."""
+        text = json_text(
+            {
+                "meta": self.meta,
+                "parameter": self.parameter,
+                "rows": self.rows,
+                "summaries": self.summaries,
+            }
+        )
+        if path is not None:
+            write_text(path, text)
+        return text
+
+    @classmethod
+    def from_json(cls, path) -> SweepTable:
+        """A table written by `to_json` (without `reports`). Raises a one-line
+        `ValueError` for a file that is not one."""
+        try:
+            payload = json.loads(Path(path).read_text())
+            table = cls(
+                parameter=payload["parameter"],
+                rows=list(payload["rows"]),
+                summaries=list(payload["summaries"]),
+                reports=[],
+                meta=dict(payload.get("meta", {})),
+            )
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{path}: not a sweep table written by dockhomotopy ({e})") from None
+        return table
+
+
+def _settings(parameter, values, num_anchors, key, continuation, solve_kwargs, meta):
+    # What a resumed sweep must share with the one it resumes (JSON-comparable).
+    from . import __version__
+
+    def describe(v):
+        if callable(v) and not isinstance(v, eqx.Module):
+            return getattr(v, "__qualname__", type(v).__name__)
+        return repr(v)
+
+    return {
+        "version": __version__,
+        "parameter": parameter,
+        "values": [float(v) for v in values],
+        "num_anchors": int(num_anchors),
+        "key": np.asarray(jax.random.key_data(key)).ravel().tolist(),
+        "continuation": bool(continuation),
+        "solve_kwargs": {k: describe(v) for k, v in sorted(solve_kwargs.items())},
+        "meta": json.loads(json_text(meta or {})),
+    }
+
+
+def _resumed(json_path: Path, settings: dict) -> SweepTable:
+    table = SweepTable.from_json(json_path)
+    old = table.meta.get("settings")
+    if old != settings:
+        differ = sorted(
+            k for k in set(settings) | set(old or {}) if (old or {}).get(k) != settings.get(k)
+        )
+        raise ValueError(
+            f"--resume: {json_path} holds a sweep run with other settings (they differ in "
+            f"{', '.join(differ)}); use another output or run without --resume"
+        )
+    return table
+
+
+def sweep(
+    problem,
+    make_args: Callable[[float], PyTree],
+    values: Sequence[float],
+    *,
+    parameter: str = "value",
+    num_anchors: int = 128,
+    key=None,
+    continuation: bool = False,
+    progress: bool = True,
+    out=None,
+    resume: bool = False,
+    meta: dict | None = None,
+    **solve_kwargs,
+) -> SweepTable:
+    """`solve` at each parameter value, with one compiled solver for the whole sweep.
+
+    **Arguments:**
+
+    - `problem`: as for `solve`.
+    - `make_args`: `value -> args` (e.g. `example1_args` for beta in degrees); every value
+        must give arrays of the same shapes, so nothing recompiles.
+    - `values`: the parameter values.
+    - `parameter`: the name of the parameter in the table.
+    - `num_anchors`, `key`: fresh anchors per value (the same key is split per value).
+    - `continuation`: also start from the previous value's solutions (natural-parameter
+        continuation): they replace the first anchors of the next value's draw, so the
+        batch shape, and the compiled program, stay the same.
+    - `progress`: show a progress bar.
+    - `out`: a CSV path. The table is written there (and as JSON next to it, `.json`)
+        after every value, atomically, so an interrupted sweep keeps what it finished.
+        Both paths are checked before the first value is solved.
+    - `resume`: with `out`, read the JSON back and solve only the values it lacks. The
+        sweep's settings (values, anchors, key, continuation, `solve_kwargs`, `meta`)
+        must be those it was written with; the result is the one an uninterrupted sweep
+        gives.
+    - `meta`: more settings to record in the JSON (e.g. the command that ran it).
+    - `solve_kwargs`: passed on to `solve`.
+
+    **Returns:** a `SweepTable`.
+
+    Raises a one-line `ValueError` for an output that cannot be written, or a `resume`
+    from a file with other settings.
+    """
+    from tqdm.auto import tqdm
+
+    key = jax.random.PRNGKey(0) if key is None else key
+    values = list(values)
+    settings = _settings(parameter, values, num_anchors, key, continuation, solve_kwargs, meta)
+    csv_path = json_path = None
+    if out is not None:
+        csv_path = check_writable(out, "sweep output")
+        json_path = check_writable(csv_path.with_suffix(".json"), "sweep output")
+    elif resume:
+        raise ValueError("sweep: `resume` needs `out`, the file to resume")
+    if resume and json_path.exists():
+        table = _resumed(json_path, settings)
+    else:
+        table = SweepTable(parameter, [], [], [], {"settings": settings})
+    rows, summaries, reports = table.rows, table.summaries, table.reports
+    finished = {s[parameter] for s in summaries}
+    previous = [np.asarray(w) for w in summaries[-1]["solutions_w"]] if summaries else []
+    bar = tqdm(values, desc=f"sweep over {parameter}", disable=not progress)
+    for i, value in enumerate(bar):
+        if float(value) in finished:
+            continue
+        args = make_args(value)
+        anchors = solve_anchors(
+            problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
+        )
+        if continuation and previous:
+            seeds = np.stack(previous)[:num_anchors]
+            anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
+        kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
+        report = solve(problem, args, anchors=anchors, **kwargs)
+        reports.append(report)
+        previous = [s.w for s in report.solutions]
+        summaries.append(
+            {
+                parameter: float(value),
+                "anchors": report.anchors,
+                "reached": report.reached,
+                "results": report.results,
+                "solutions_w": [np.asarray(s.w).tolist() for s in report.solutions],
+            }
+        )
+        for rank, s in enumerate(report.solutions):
+            row = {
+                parameter: float(value),
+                "rank": rank,
+                "tf": s.t_f,
+                "cost": s.cost,
+                "count": s.count,
+                "kind": s.kind,
+                "residual": s.residual,
+            }
+            row.update({f"qf_{j}": float(x) for j, x in enumerate(s.q_f)})
+            rows.append(row)
+        if csv_path is not None:
+            # JSON last: it is what a resumed sweep reads, so it never runs ahead of the CSV.
+            table.to_csv(csv_path)
+            table.to_json(json_path)
+        if report.best is not None:
+            bar.set_postfix(tf=f"{report.best.t_f:.4f}", found=len(report.solutions))
+    return table
