@@ -115,10 +115,16 @@ def setup(name: str):
     return dh.example3()
 
 
-def run_example1(num: int, only, repeats: int, notes: list[str], side="both") -> list:
-    problem, args = setup("example1")
-    a = numpy_args(args)
+def inputs(name: str, num: int):
+    """`(problem, args, numpy_args, anchors)`: `num` anchors in the problem's default box
+    (`dh.draw_anchors`, key 0), the same for every method."""
+    problem, args = setup(name)
     anchors = np.asarray(dh.draw_anchors(problem, num, jax.random.PRNGKey(0)))
+    return problem, args, numpy_args(args), anchors
+
+
+def run_example1(num: int, only, repeats: int, notes: list[str], side="both") -> list:
+    problem, args, a, anchors = inputs("example1", num)
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
         (
@@ -173,9 +179,7 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
 
 
 def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str], side="both"):
-    problem, args = setup("weighted")
-    a = numpy_args(args)
-    anchors = np.asarray(dh.draw_anchors(problem, num, jax.random.PRNGKey(0)))
+    problem, args, a, anchors = inputs("weighted", num)
     outcomes = []
     if _selected(only, "weighted", "dockhomotopy", side):
         _log(f"weighted: dockhomotopy from {num} starts ...")
@@ -195,9 +199,7 @@ def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str],
 
 
 def run_example3(num: int, only, repeats: int, notes: list[str], side="both") -> list:
-    problem, args = setup("example3")
-    a = numpy_args(args)
-    anchors = np.asarray(dh.draw_anchors(problem, num, jax.random.PRNGKey(0)))
+    problem, args, a, anchors = inputs("example3", num)
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
         ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr")),

@@ -419,15 +419,7 @@ def reproduce(
     zero = _zero_curve_summary(ex3, index, curve)
     notes = _example1_note(cases) + _example2_note(cases, square)
     notes += [_example3_note(ex3, zero), _paper.SEARCH_NOTE, _paper.PROBLEM2_NOTE]
+    seconds = time.perf_counter() - started
     return ReproduceReport(
-        anchors=num,
-        seed=seed,
-        quick=quick,
-        seconds=time.perf_counter() - started,
-        cases=cases,
-        square_system=square,
-        square_seconds=square_seconds,
-        zero_curve=zero,
-        curve=curve,
-        notes=notes,
+        num, seed, quick, seconds, cases, square, square_seconds, zero, curve, notes
     )

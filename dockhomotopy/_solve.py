@@ -33,10 +33,11 @@ class SolveReport:
 
     - `anchors`: how many anchors were tracked.
     - `reached`: how many paths ended at a verified solution (alpha = 1, a fresh residual
-        within tolerance, t_f > 0).
+        within tolerance, `problem.admissible`: t_f > 0 for a docking problem).
     - `results`: count per outcome: the tracker's `RESULTS` codes, with two more:
         "unverified" (the tracker reported success but the fresh residual failed) and
-        "nonphysical" (a root with t_f <= 0). Counts add up to `anchors`.
+        "nonphysical" (a root the problem does not admit, e.g. t_f <= 0). Counts add up to
+        `anchors`.
     - `solutions`: the distinct solutions, sorted by cost.
     - `track`: the raw batched `TrackResult` (its `w` in the units of the unscaled problem).
     - `homotopy`: which map was tracked: "fixed-point" (the paper's eq. 24) or "bounded"

@@ -318,17 +318,8 @@ def _common_options(p, anchors_default, anchors_help) -> None:
     )
 
 
-def _add_reproduce(sub) -> None:
-    """The `reproduce` command and its options."""
-    p = sub.add_parser(
-        "reproduce",
-        help="reproduce the paper's Examples 1-3 and Figures 3-7",
-        description="Solve the paper's Examples 1 (beta = 45 and -135 deg), 2 and 3 from many "
-        "random anchors, print what was found next to the numbers the paper prints (with the "
-        "discrepancies explained), and write results.json, results.md and the figures "
-        "fig3_example1_beta45.png, fig4_example1_beta-135.png, fig5_example2.png, "
-        "fig6_example3.png and fig7_zero_curve_example3.png into DIR.",
-    )
+def _add_reproduce(p) -> None:
+    """The options of `reproduce`."""
     p.add_argument(
         "--out", required=True, metavar="DIR", help="directory for the results (created if missing)"
     )
@@ -341,17 +332,10 @@ def _add_reproduce(sub) -> None:
         help=f"a smoke test: {QUICK_ANCHORS} anchors per case and fewer starts for "
         "the Example 2 check; the answers may miss solutions",
     )
-    p.set_defaults(run=_run_reproduce)
 
 
-def _add_solve(sub) -> None:
-    """The `solve` command and its options."""
-    p = sub.add_parser(
-        "solve",
-        help="solve one example from many random anchors",
-        description="Track the homotopy from random anchors for one of the paper's examples "
-        "and report the distinct solutions found, sorted by cost.",
-    )
+def _add_solve(p) -> None:
+    """The options of `solve`."""
     p.add_argument(
         "--example",
         type=int,
@@ -381,18 +365,10 @@ def _add_solve(sub) -> None:
         default=None,
         help="also draw the lowest-cost motion (robot snapshots) to this PNG file",
     )
-    p.set_defaults(run=_run_solve)
 
 
-def _add_sweep(sub) -> None:
-    """The `sweep` command and its options."""
-    p = sub.add_parser(
-        "sweep",
-        help="solve Example 1 over a range of beta",
-        description="Solve Example 1 at each beta of START:STOP:STEP (degrees, STOP included "
-        "when it lands on the grid), one compiled solver for all, and write one CSV row per "
-        "beta and solution (and a JSON file next to the CSV).",
-    )
+def _add_sweep(p) -> None:
+    """The options of `sweep`."""
     p.add_argument(
         "--beta",
         type=_range,
@@ -425,7 +401,39 @@ def _add_sweep(sub) -> None:
         default=None,
         help="also plot t_f and cost of the best solution against beta to this PNG",
     )
-    p.set_defaults(run=_run_sweep)
+
+
+_COMMANDS = (
+    (
+        "reproduce",
+        _add_reproduce,
+        _run_reproduce,
+        "reproduce the paper's Examples 1-3 and Figures 3-7",
+        "Solve the paper's Examples 1 (beta = 45 and -135 deg), 2 and 3 from many "
+        "random anchors, print what was found next to the numbers the paper prints (with the "
+        "discrepancies explained), and write results.json, results.md and the figures "
+        "fig3_example1_beta45.png, fig4_example1_beta-135.png, fig5_example2.png, "
+        "fig6_example3.png and fig7_zero_curve_example3.png into DIR.",
+    ),
+    (
+        "solve",
+        _add_solve,
+        _run_solve,
+        "solve one example from many random anchors",
+        "Track the homotopy from random anchors for one of the paper's examples "
+        "and report the distinct solutions found, sorted by cost.",
+    ),
+    (
+        "sweep",
+        _add_sweep,
+        _run_sweep,
+        "solve Example 1 over a range of beta",
+        "Solve Example 1 at each beta of START:STOP:STEP (degrees, STOP included "
+        "when it lands on the grid), one compiled solver for all, and write one CSV row per "
+        "beta and solution (and a JSON file next to the CSV).",
+    ),
+)
+"""`(name, add its options, run it, help, description)` of each command."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -437,8 +445,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {dh.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for add in (_add_reproduce, _add_solve, _add_sweep):
-        add(sub)
+    for name, add, run, help, description in _COMMANDS:
+        command = sub.add_parser(name, help=help, description=description)
+        add(command)
+        command.set_defaults(run=run)
     return parser
 
 

@@ -1,5 +1,6 @@
 """The docking problem's shooting residual F(w) (Problems 1 and 2, eqs. 13 and 21)."""
 
+import abc
 from typing import NamedTuple
 
 import equinox as eqx
@@ -77,7 +78,54 @@ def _rows(x: Array, indices: tuple[int, ...]) -> Array:
     return jnp.stack([x[i] for i in indices])
 
 
-class DockingProblem(AbstractProblem):
+class ShootingProblem(AbstractProblem):
+    """What the roots of a shooting residual mean (the common part of
+    [`dockhomotopy.DockingProblem`][] and [`dockhomotopy.TrivialDockingProblem`][]): the
+    unknowns end with t_f, and `endpoint(w, args)` is the end of the extremal from C₀ that
+    w shoots. A root is admissible when t_f > 0; roots are compared in q(t_f), whose angles
+    are the robot's.
+    """
+
+    robot: eqx.AbstractVar[AbstractRobot]
+
+    @abc.abstractmethod
+    def endpoint(self, w: Float[Array, " N"], args: PyTree) -> Endpoint:
+        """q(t_f), q̇(t_f), t_f and the cost of the extremal that w shoots."""
+
+    def cost(self, w: Float[Array, " N"], args: PyTree) -> Scalar:
+        """The performance measure L = ∫₀^{t_f} φ dt of the extremal that w shoots.
+
+        **Arguments:**
+
+        - `w`: the unknowns.
+        - `args`: the problem parameters.
+
+        **Returns:**
+
+        The cost, integrated alongside the extremal.
+        """
+        return self.endpoint(w, args).cost
+
+    def final_time(self, w: Float[Array, " N"], args: PyTree) -> Scalar:
+        """t_f, the last unknown."""
+        del args
+        return w[-1]
+
+    def configuration(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, " n"]:
+        """q(t_f), where two roots are compared (see `angles`)."""
+        return self.endpoint(w, args).q_f
+
+    @property
+    def angles(self) -> tuple[bool, ...]:
+        """Which coordinates of q are angles: the robot's `angles`."""
+        return tuple(self.robot.angles)
+
+    def admissible(self, w: Float[Array, " N"], args: PyTree) -> Bool[Array, ""]:
+        """Whether the root moves forward in time: t_f > 0."""
+        return self.final_time(w, args) > 0
+
+
+class DockingProblem(ShootingProblem):
     """The paper's docking problem as a residual F(w) whose roots are the extremals.
 
     A robot with kinematics r = f(q) starts at q(0) = C₀ and must meet a moving target
@@ -462,20 +510,6 @@ class DockingProblem(AbstractProblem):
         unknowns = self.split(w)
         return self.flow(unknowns.qdot0, unknowns.t_f, args)
 
-    def cost(self, w: Float[Array, " N"], args: PyTree) -> Scalar:
-        """The performance measure L = ∫₀^{t_f} φ dt of the extremal that w shoots.
-
-        **Arguments:**
-
-        - `w`: the unknowns.
-        - `args`: the problem parameters.
-
-        **Returns:**
-
-        The cost, integrated alongside the extremal.
-        """
-        return self.endpoint(w, args).cost
-
     def extremal_trajectory(
         self, qdot0: Float[Array, " n"], t_f: Scalar, args: PyTree, ts: Float[Array, " T"]
     ) -> Trajectory:
@@ -505,24 +539,6 @@ class DockingProblem(AbstractProblem):
         if isinstance(ts, int):
             ts = jnp.linspace(0.0, 1.0, ts) * unknowns.t_f
         return self.extremal_trajectory(unknowns.qdot0, unknowns.t_f, args, ts)
-
-    def final_time(self, w: Float[Array, " N"], args: PyTree) -> Scalar:
-        """t_f, the last unknown."""
-        del args
-        return w[-1]
-
-    def configuration(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, " n"]:
-        """q(t_f), where two roots are compared (see `angles`)."""
-        return self.endpoint(w, args).q_f
-
-    @property
-    def angles(self) -> tuple[bool, ...]:
-        """Which coordinates of q are angles: the robot's `angles`."""
-        return tuple(self.robot.angles)
-
-    def admissible(self, w: Float[Array, " N"], args: PyTree) -> Bool[Array, ""]:
-        """Whether the root moves forward in time: t_f > 0."""
-        return self.final_time(w, args) > 0
 
     @property
     def default_homotopy(self) -> str:

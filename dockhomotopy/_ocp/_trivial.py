@@ -7,14 +7,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Array, Bool, Float, PyTree, Scalar
+from jaxtyping import Array, Float, PyTree
 
-from .._problem import AbstractProblem
-from ._problem import DockingProblem, Endpoint, Trajectory
+from ._problem import DockingProblem, Endpoint, ShootingProblem, Trajectory
 from ._rank import TerminalRank, terminal_rank
 
 
-class TrivialDockingProblem(AbstractProblem):
+class TrivialDockingProblem(ShootingProblem):
     """A docking problem whose terminal conditions form a square system (eq. 8).
 
     When m = n + 1 (Problem 1) or m + m_v = n + 1 (Problem 2), the conditions
@@ -43,6 +42,11 @@ class TrivialDockingProblem(AbstractProblem):
                 f"TrivialDockingProblem: the problem has {self.problem.num_conditions} "
                 f"terminal conditions, not n + 1 = {n + 1}; use DockingProblem.residual."
             )
+
+    @property
+    def robot(self):
+        """The problem's robot."""
+        return self.problem.robot
 
     @property
     def num_unknowns(self) -> int:
@@ -124,28 +128,6 @@ class TrivialDockingProblem(AbstractProblem):
         if isinstance(ts, int):
             ts = jnp.linspace(0.0, 1.0, ts) * z[-1]
         return self.problem.extremal_trajectory(z[:-1], z[-1], args, ts)
-
-    def cost(self, z: Float[Array, " n+1"], args: PyTree) -> Scalar:
-        """The cost ∫φ dt of the extremal z."""
-        return self.endpoint(z, args).cost
-
-    def final_time(self, z: Float[Array, " n+1"], args: PyTree) -> Scalar:
-        """t_f, the last unknown."""
-        del args
-        return z[-1]
-
-    def configuration(self, z: Float[Array, " n+1"], args: PyTree) -> Float[Array, " n"]:
-        """q(t_f)."""
-        return self.endpoint(z, args).q_f
-
-    @property
-    def angles(self) -> tuple[bool, ...]:
-        """Which coordinates of q are angles: the robot's `angles`."""
-        return self.problem.angles
-
-    def admissible(self, z: Float[Array, " n+1"], args: PyTree) -> Bool[Array, ""]:
-        """t_f > 0."""
-        return self.final_time(z, args) > 0
 
     def final_time_curve(
         self,
