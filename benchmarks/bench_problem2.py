@@ -14,9 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
-from benchmarks import _common
+# `python benchmarks/bench_problem2.py` puts benchmarks/ on the path, not the repository root.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import _common  # noqa: E402
 
 
 def run(example: str, num_anchors: int, seed: int, method: str) -> dict:

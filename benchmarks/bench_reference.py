@@ -324,7 +324,7 @@ def _same(reps, w):
     return np.nonzero(dist <= SAME_ROOT_RTOL * (1.0 + np.linalg.norm(reps, axis=1)))[0]
 
 
-def distinct_roots(problem, args, found: dict) -> list[dict]:
+def roots_by_method(problem, args, found: dict) -> list[dict]:
     """Groups the verified roots of every method into distinct roots, sorted by cost."""
     ws = np.concatenate([found[m][0] for m in METHODS])
     norms = np.concatenate([found[m][1] for m in METHODS])
@@ -477,7 +477,7 @@ def main(argv=None):
                 found[method], stats[method] = run_optx(problem, args, num, rng, method, chunk)
             stats[method]["wall_s"] = time.perf_counter() - t0
             _log(f"{name} {method}: {stats[method]}")
-        roots = distinct_roots(problem, args, found)
+        roots = roots_by_method(problem, args, found)
         minima = [r for r in roots if r["kind"] == "minimum"]
         sections[name] = {
             "description": EXAMPLES[name][1],

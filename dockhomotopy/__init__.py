@@ -6,13 +6,11 @@ found by probability-one homotopy curve tracking in JAX.
     `import dockhomotopy` calls `jax.config.update("jax_enable_x64", True)`: from then on
     JAX's default float is float64 in every library of the process, not only here. Neither
     optimistix nor diffrax changes global configuration on import; this package does, for a
-    reason. Its answers are claims checked to a fresh residual of 1e-10 (`RESIDUAL_TOL`),
-    and its trackers and anchor boxes are tuned in float64 (tolerances down to 1e-10),
-    which float32 (resolution 1.2e-7) cannot meet: without x64 every path would end
-    "unverified" or fail on rounding, and the package would silently report no solutions
-    rather than wrong ones. Switching inside `solve` would come too late: arrays made
-    before (anchors, `args`) would stay float32. So the switch is made once, at import,
-    and is the documented rule:
+    reason. A solution is a claim checked by a fresh evaluation of its residual to 1e-10
+    (`solve`'s `residual_tol`), and the tracker's tolerances go down to 1e-10; float32
+    (resolution 1.2e-7) cannot reach either, so a float32 run could verify nothing. The
+    switch cannot wait for the first `solve` either: arrays made before it (anchors,
+    `args`) would stay float32. So it is made once, at import, and this is the rule:
 
     - arrays created before the import keep their dtype; new default floats are float64;
     - code that must run in float32 should run dockhomotopy in a process of its own (or

@@ -20,7 +20,9 @@ class AbstractProblem(eqx.Module):
     physical meaning (as [`dockhomotopy.DockingProblem`][]) overrides what it knows:
 
     - `unknown_names`: labels of the entries of w (default `w[0]`, `w[1]`, ...).
-    - `default_anchor_box()`: where anchors are drawn (default [-1, 1] for every unknown).
+    - `default_anchor_box()`, `scaled_anchor_box()`: where anchors are drawn, in the
+        unknowns' own units and in scaled units (when `solve` is given a `Scaling`); default
+        [-1, 1] for every unknown.
     - `cost(w, args)`: the number solutions are sorted by (default 0: roots tie, and keep
         the order of how many anchors reached them).
     - `final_time(w, args)`: the time a root's motion takes (default NaN: no time).
@@ -55,6 +57,11 @@ class AbstractProblem(eqx.Module):
     def default_anchor_box(self) -> tuple[Float[np.ndarray, " N"], Float[np.ndarray, " N"]]:
         """The box anchors are drawn from: **Returns:** `(low, high)`, float64 NumPy arrays
         of shape `(num_unknowns,)`; default [-1, 1] for every unknown."""
+        return -np.ones(self.num_unknowns), np.ones(self.num_unknowns)
+
+    def scaled_anchor_box(self) -> tuple[Float[np.ndarray, " N"], Float[np.ndarray, " N"]]:
+        """The box anchors are drawn from in scaled units (when `solve` tracks a `Scaling`):
+        **Returns:** `(low, high)` of shape `(num_unknowns,)`; default [-1, 1]."""
         return -np.ones(self.num_unknowns), np.ones(self.num_unknowns)
 
     def cost(self, w: Float[Array, " N"], args: PyTree) -> Scalar:

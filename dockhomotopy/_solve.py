@@ -20,6 +20,7 @@ from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
 from ._homotopy._results import TrackResult
 from ._ocp._bounds import Bounds
+from ._ocp._problem import DockingProblem
 from ._ocp._scaling import Scaling
 from ._ocp._second_order import second_order_kind
 from ._problem import AbstractProblem, as_problem
@@ -392,6 +393,11 @@ def _plan(problem: AbstractProblem, args, homotopy, scaling, bounds) -> _Plan:
         fn, fn_args = _ScaledResidual(problem), (args, scaling)
     if homotopy == "fixed-point":
         return _Plan("fixed-point", FixedPointHomotopy(fn), fn_args, scaling, None)
+    if not isinstance(problem, DockingProblem):
+        raise ValueError(
+            "homotopy='bounded' needs a DockingProblem: its Bounds are set in the units of "
+            f"q_dot(0), the multipliers and t_f; got {type(problem).__name__}"
+        )
     bounds = Bounds() if bounds is None else bounds
     units = Scaling.identity(problem.num_unknowns) if scaling is None else scaling
     center, radius, log = bounds.region(problem, units)

@@ -329,8 +329,8 @@ def _add_reproduce(p) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help=f"a smoke test: {QUICK_ANCHORS} anchors per case and fewer starts for "
-        "the Example 2 check; the answers may miss solutions",
+        help=f"a smoke test: {QUICK_ANCHORS} anchors per case (unless --anchors is "
+        "given); the answers may miss solutions",
     )
 
 
