@@ -206,6 +206,14 @@ def test_importing_the_package_switches_on_float64():
     assert "jax_enable_x64" in dh.__doc__
 
 
+@pytest.mark.parametrize(
+    "alpha, turns",
+    [([0.0, 0.5, 1.0], 0), ([0.0, 0.6, 0.6, 0.4, 1.0], 2), ([0.0, 0.7, 0.2, 0.9, 0.3, 1.0], 4)],
+)
+def test_alpha_turns(alpha, turns):
+    assert dh.alpha_turns(np.asarray(alpha)) == turns
+
+
 def test_relations():
     from dockhomotopy._analysis import Solution, relate
 

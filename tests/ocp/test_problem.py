@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dockhomotopy._examples import example1, example1_args, example3, weighted_example
-from dockhomotopy._ocp import DockingProblem, SquaredSpeed
+from dockhomotopy._ocp import DockingProblem, SquaredSpeed, second_order_kind
 from dockhomotopy._robots import PlanarManipulator
 from dockhomotopy._targets import LinearTarget
 
@@ -250,3 +250,20 @@ def test_problem1_default_lagrangian():
     problem = DockingProblem(PlanarManipulator(3), LinearTarget())
     assert isinstance(problem.lagrangian, SquaredSpeed)
     assert problem.kind == 1 and problem.match == (0, 1, 2)
+
+
+@pytest.mark.parametrize(
+    "eigenvalues, kind",
+    [
+        ([1.0, 2.0], "minimum"),
+        ([-1.0, -2.0], "maximum"),
+        ([1.0, -2.0], "saddle"),
+        ([1.0, 1e-9], "degenerate"),
+        ([], "minimum"),
+    ],
+)
+def test_second_order_kind(eigenvalues, kind):
+    # A rotated diagonal matrix: the answer depends on the eigenvalues only.
+    k = len(eigenvalues)
+    q, _ = np.linalg.qr(np.random.default_rng(k).normal(size=(k, k)))
+    assert second_order_kind(q @ np.diag(eigenvalues).reshape(k, k) @ q.T) == kind
