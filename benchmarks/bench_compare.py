@@ -259,7 +259,45 @@ def _one_core_child(argv, out: Path) -> tuple[dict, list[str]]:
         return pickle.load(f)
 
 
-def main(argv=None):
+def _ratios(sections: dict) -> dict:
+    """Verified solutions per second of dockhomotopy over scipy hybr, per problem."""
+    ratios = {}
+    for name, rows in sections.items():
+        r = ratio(rows, "dockhomotopy", "scipy-hybr")
+        ratios[name] = {"dockhomotopy_over_scipy_hybr": r, "target": TARGETS.get(name)}
+        cores = next((x["method"] for x in rows if x["method"].startswith("dockhomotopy-")), None)
+        scipy_cores = next(
+            (x["method"] for x in rows if x["method"].startswith("scipy-hybr-cores")), None
+        )
+        if cores:
+            ratios[name]["all_cores_over_scipy_hybr_one_core"] = ratio(rows, cores, "scipy-hybr")
+        if cores and scipy_cores:
+            ratios[name]["all_cores_over_scipy_hybr_all_cores"] = ratio(rows, cores, scipy_cores)
+    return ratios
+
+
+def _print_tables(payload: dict) -> None:
+    """The Markdown table, ratios and notes of each problem."""
+    sections, ratios, notes = payload["sections"], payload["ratios"], payload["notes"]
+    for name, rows in sections.items():
+        print(f"\n### {name}: {payload['problems'][name]}\n")
+        print(table(rows, COLUMNS))
+        r = ratios[name]["dockhomotopy_over_scipy_hybr"]
+        if r is not None:
+            target = TARGETS.get(name)
+            goal = f" (target >= {target:g}x)" if target else ""
+            print(f"\ndockhomotopy / scipy-hybr verified solutions per second: {r:.3g}x{goal}")
+        rc = ratios[name].get("all_cores_over_scipy_hybr_one_core")
+        if rc is not None:
+            print(f"dockhomotopy on all cores / scipy-hybr (one process): {rc:.3g}x")
+        rcc = ratios[name].get("all_cores_over_scipy_hybr_all_cores")
+        if rcc is not None:
+            print(f"dockhomotopy on all cores / scipy-hybr on as many processes: {rcc:.3g}x")
+    for note in notes:
+        print(f"\nnote: {note}")
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
@@ -289,6 +327,11 @@ def main(argv=None):
         help="run the one-core methods in this process, unpinned (see above)",
     )
     parser.add_argument("--child-out", default=None, help=argparse.SUPPRESS)
+    return parser
+
+
+def main(argv=None):
+    parser = _parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     opts = parser.parse_args(argv)
     pin = not opts.no_pin and _common.can_pin()
@@ -330,19 +373,7 @@ def main(argv=None):
             problem, args = setup(name)
             sections[name] = summarise(problem, args, sorted(outcomes, key=_order))
 
-    ratios = {}
-    for name, rows in sections.items():
-        r = ratio(rows, "dockhomotopy", "scipy-hybr")
-        ratios[name] = {"dockhomotopy_over_scipy_hybr": r, "target": TARGETS.get(name)}
-        cores = next((x["method"] for x in rows if x["method"].startswith("dockhomotopy-")), None)
-        scipy_cores = next(
-            (x["method"] for x in rows if x["method"].startswith("scipy-hybr-cores")), None
-        )
-        if cores:
-            ratios[name]["all_cores_over_scipy_hybr_one_core"] = ratio(rows, cores, "scipy-hybr")
-        if cores and scipy_cores:
-            ratios[name]["all_cores_over_scipy_hybr_all_cores"] = ratio(rows, cores, scipy_cores)
-
+    ratios = _ratios(sections)
     payload = {
         "benchmark": "compare",
         "quick": opts.quick,
@@ -361,22 +392,7 @@ def main(argv=None):
         "wall_s": time.perf_counter() - t0,
     }
     path = write_json("compare_quick" if opts.quick else "compare", payload)
-    for name, rows in sections.items():
-        print(f"\n### {name}: {payload['problems'][name]}\n")
-        print(table(rows, COLUMNS))
-        r = ratios[name]["dockhomotopy_over_scipy_hybr"]
-        if r is not None:
-            target = TARGETS.get(name)
-            goal = f" (target >= {target:g}x)" if target else ""
-            print(f"\ndockhomotopy / scipy-hybr verified solutions per second: {r:.3g}x{goal}")
-        rc = ratios[name].get("all_cores_over_scipy_hybr_one_core")
-        if rc is not None:
-            print(f"dockhomotopy on all cores / scipy-hybr (one process): {rc:.3g}x")
-        rcc = ratios[name].get("all_cores_over_scipy_hybr_all_cores")
-        if rcc is not None:
-            print(f"dockhomotopy on all cores / scipy-hybr on as many processes: {rcc:.3g}x")
-    for note in notes:
-        print(f"\nnote: {note}")
+    _print_tables(payload)
     print(f"\nwrote {path}")
     return payload
 

@@ -387,6 +387,7 @@ def reproduce(
     record = dataclasses.replace(BOUNDED_OPTIONS, record=BOUNDED_OPTIONS.max_steps)
     for case in cases.values():
         check_solve_fits(num, case.problem, record.record if case.paper is _paper.EXAMPLE3 else 0)
+    log(f"dockhomotopy reproduce: {num} anchors per case, seed {seed}")
     for stage, case in enumerate(cases.values(), start=1):
         log(f"[{stage}/{STAGES}] {case.paper.label}")
         kwargs = {"options": record} if case.paper is _paper.EXAMPLE3 else {}

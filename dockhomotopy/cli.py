@@ -285,7 +285,6 @@ def _run_reproduce(ns) -> int:
     for name in names + [_paper.ZERO_CURVE_FILENAME]:
         check_writable(out / name, "--out")
     num = ns.anchors if ns.anchors is not None else (QUICK_ANCHORS if ns.quick else DEFAULT_ANCHORS)
-    _log(f"dockhomotopy reproduce: {num} anchors per case, seed {ns.seed}, into {out}")
     report = dh.reproduce(num, seed=ns.seed, quick=ns.quick, log=_log)
     out.mkdir(parents=True, exist_ok=True)
     _log(f"[6/{STAGES}] figures")
