@@ -405,8 +405,6 @@ def _add_sweep(p) -> None:
 _COMMANDS = (
     (
         "reproduce",
-        _add_reproduce,
-        _run_reproduce,
         "reproduce the paper's Examples 1-3 and Figures 3-7",
         "Solve the paper's Examples 1 (beta = 45 and -135 deg), 2 and 3 from many "
         "random anchors, print what was found next to the numbers the paper prints (with the "
@@ -416,23 +414,19 @@ _COMMANDS = (
     ),
     (
         "solve",
-        _add_solve,
-        _run_solve,
         "solve one example from many random anchors",
         "Track the homotopy from random anchors for one of the paper's examples "
         "and report the distinct solutions found, sorted by cost.",
     ),
     (
         "sweep",
-        _add_sweep,
-        _run_sweep,
         "solve Example 1 over a range of beta",
         "Solve Example 1 at each beta of START:STOP:STEP (degrees, STOP included "
         "when it lands on the grid), one compiled solver for all, and write one CSV row per "
         "beta and solution (and a JSON file next to the CSV).",
     ),
 )
-"""`(name, add its options, run it, help, description)` of each command."""
+"""`(name, help, description)` of each command."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -444,7 +438,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {dh.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, add, run, help, description in _COMMANDS:
+    # Looked up when the parser is built, so that a test can stand in for a command.
+    commands = {
+        "reproduce": (_add_reproduce, _run_reproduce),
+        "solve": (_add_solve, _run_solve),
+        "sweep": (_add_sweep, _run_sweep),
+    }
+    for name, help, description in _COMMANDS:
+        add, run = commands[name]
         command = sub.add_parser(name, help=help, description=description)
         add(command)
         command.set_defaults(run=run)
