@@ -28,7 +28,8 @@ class Solution:
     - `residual`: ||F(w)||_2 from a fresh evaluation.
     - `count`: how many anchors' curves reached it.
     - `kind`: "minimum", "saddle", "maximum" or "degenerate" (second-order check of the cost
-        on the constraint set), or "unchecked".
+        on the constraint set), or "unchecked" (`classify=False`, or a problem without a
+        second-order test).
     - `anchors`: indices of the anchors that reached it.
     - `related`: `(index, relation)` pairs naming other solutions in the same report that
         are its mirror-image twin ("mirror": same t_f and cost, a different motion) or differ

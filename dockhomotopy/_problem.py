@@ -36,8 +36,12 @@ class AbstractProblem(eqx.Module):
         test, solutions are "unchecked").
     - `default_homotopy`, `default_scaling`: what `solve(homotopy="auto", scaling="auto")`
         tracks (default the fixed-point map on F itself).
+    - `scaling(args)` (no default): the problem's own units, a `Scaling`, for
+        `solve(scaling=True)`.
 
-    Every method is traced under `jax.vmap` and `jit`: they take and return arrays.
+    The methods of `(w, args)` are traced under `jax.vmap` and `jit` (arrays in, arrays
+    out); the sizes, names, boxes, `angles` and defaults are read on the host, before any
+    work starts.
     """
 
     @property
