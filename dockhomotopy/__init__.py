@@ -60,4 +60,4 @@ from ._targets import AbstractTarget as AbstractTarget
 from ._targets import FunctionTarget as FunctionTarget
 from ._targets import LinearTarget as LinearTarget
 
-__version__ = "0.1.0"
+from ._version import __version__ as __version__
