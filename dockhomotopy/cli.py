@@ -181,6 +181,15 @@ def _save_figure(fig, path) -> None:
     write_bytes(path, lambda f: fig.savefig(f, dpi=120, format=fmt))
 
 
+def _plot_module(what: str):
+    # matplotlib is an extra (`dockhomotopy[plot]`): one line before any work, if missing.
+    try:
+        from . import plot
+    except ImportError as e:
+        raise ValueError(f"{what}: {e}") from None
+    return plot
+
+
 def _check_fits(num: int, problem, record: int = 0) -> None:
     # Before anchors are drawn: `solve --anchors 100000000` allocated 10.8 GB, then died.
     # Besides the tracker's results, `solve` keeps about 6 n + 10 numbers per anchor.
@@ -191,6 +200,7 @@ def _check_fits(num: int, problem, record: int = 0) -> None:
 def _run_solve(ns) -> int:
     if ns.plot is not None:
         check_writable(ns.plot, "--plot")
+        _plot_module("--plot")
     problem, args, label = _example(ns.example, ns.beta)
     _check_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
@@ -223,6 +233,7 @@ def _run_sweep(ns) -> int:
     check_writable(json_path, "--out (its JSON)")
     if ns.plot is not None:
         check_writable(ns.plot, "--plot")
+        _plot_module("--plot")
     values = ns.beta
     problem, _ = dh.example1(values[0])
     _check_fits(ns.anchors, problem)
@@ -498,7 +509,7 @@ def _notes(cases: dict[str, _Case], square, zero) -> list[str]:
 
 
 def _run_reproduce(ns) -> int:
-    from . import plot
+    plot = _plot_module("reproduce (its figures)")
 
     out = Path(ns.out)
     if out.exists() and not out.is_dir():

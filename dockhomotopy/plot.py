@@ -13,10 +13,17 @@ from collections.abc import Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
+
+try:
+    import matplotlib
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+except ImportError as e:
+    raise ImportError(
+        "dockhomotopy.plot needs matplotlib, which is not installed: "
+        "pip install 'dockhomotopy[plot]'"
+    ) from e
 
 __all__ = ["robot_snapshots", "zero_curve", "solution_histogram", "sweep_plot"]
 
