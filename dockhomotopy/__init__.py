@@ -59,5 +59,4 @@ from ._solve import sweep as sweep
 from ._targets import AbstractTarget as AbstractTarget
 from ._targets import FunctionTarget as FunctionTarget
 from ._targets import LinearTarget as LinearTarget
-
 from ._version import __version__ as __version__
