@@ -107,6 +107,7 @@ def _run(script, tmp_path, *extra):
     return done.stdout
 
 
+@pytest.mark.slow
 def test_bench_compare_quick(tmp_path):
     out = _run("bench_compare.py", tmp_path)
     payload = json.loads((tmp_path / "compare_quick.json").read_text())
@@ -142,6 +143,7 @@ def test_bench_compare_quick(tmp_path):
     assert payload["ratios"]["example1"]["dockhomotopy_over_scipy_hybr"] is not None
 
 
+@pytest.mark.slow
 def test_bench_scaling_quick(tmp_path):
     _run("bench_scaling.py", tmp_path)
     payload = json.loads((tmp_path / "scaling_quick.json").read_text())
@@ -150,6 +152,7 @@ def test_bench_scaling_quick(tmp_path):
     assert payload["links"]["growth_exponents"]["per_path_vs_unknowns"] is not None
 
 
+@pytest.mark.slow
 def test_bench_compile_quick(tmp_path):
     _run("bench_compile.py", tmp_path)
     payload = json.loads((tmp_path / "compile_quick.json").read_text())
@@ -159,6 +162,7 @@ def test_bench_compile_quick(tmp_path):
     assert second["first_call_s"] < first["first_call_s"]
 
 
+@pytest.mark.slow
 def test_bench_reference_quick(tmp_path):
     # Non-homotopy multistarts (SLSQP on the straight-line NLP, optimistix on the residual)
     # for Examples 2 and 3; every stored root is re-verified on the package's residual.

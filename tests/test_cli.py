@@ -238,6 +238,7 @@ def test_interrupted_sweep_keeps_the_finished_values_and_resumes(solve_json, tmp
     assert code == 2 and "other settings" in err and "num_anchors" in err
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_within_a_second_or_two(tmp_path):
     # A long batch (its compiled calls return to the host about every 0.25 s) and a
     # compiled call that does not return for hours: both end with one line and status 130
@@ -307,6 +308,7 @@ def reproduced(tmp_path_factory):
     return out, stdout, err
 
 
+@pytest.mark.slow
 def test_reproduce_writes_every_file(reproduced):
     out, _, _ = reproduced
     names = {p.name for p in out.iterdir()}
@@ -315,6 +317,7 @@ def test_reproduce_writes_every_file(reproduced):
         assert (out / name).stat().st_size > MIN_PNG_BYTES, name
 
 
+@pytest.mark.slow
 def test_reproduce_results_json(reproduced):
     out, _, _ = reproduced
     payload = json.loads((out / "results.json").read_text())
@@ -349,6 +352,7 @@ def test_reproduce_results_json(reproduced):
     assert len(zero["s"]) == zero["points"] == len(zero["alpha"])
 
 
+@pytest.mark.slow
 def test_reproduce_prints_the_comparison(reproduced):
     out, stdout, err = reproduced
     for case in _paper.CASES:

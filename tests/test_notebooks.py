@@ -33,6 +33,7 @@ def test_stored_without_outputs(path):
             assert cell.execution_count is None, f"{path.name}: cell {i} has an execution count"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs(path, monkeypatch):
     for key, value in SMALL.items():

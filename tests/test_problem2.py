@@ -100,6 +100,7 @@ def test_region_log_coordinate_never_reaches_zero():
     assert float(region.weight(jnp.array([0.0, -1.0]))) == 1.0
 
 
+@pytest.mark.slow
 def test_bounded_curve_on_example3_stays_bounded_and_ends_verified(example3):
     problem, args = example3
     key = jax.random.PRNGKey(0)

@@ -228,6 +228,7 @@ def test_bad_solve_arguments():
         dh.solve(p, brown_args(), num_anchors=4, anchor_box=(np.ones(5), np.zeros(5)))
 
 
+@pytest.mark.slow
 def test_split_over_two_host_devices_matches_one():
     code = textwrap.dedent(
         """
