@@ -14,5 +14,4 @@ repos:
       - id: trailing-whitespace
         args: [--markdown-linebreak-ext=md]
       - id: check-yaml
-        args: [--unsafe]  # mkdocs.yml may use !!python tags
       - id: check-toml
