@@ -35,14 +35,14 @@ def public_names(init: Path) -> list[tuple[str, str]]:
     """
     names: list[tuple[str, str]] = []
     for node in ast.parse(init.read_text(encoding="utf-8")).body:
-        if isinstance(node, ast.ImportFrom) and node.level == 1:
-            for alias in node.names:
-                name = alias.asname or alias.name
-                if not name.startswith("_"):
-                    names.append((name, node.module or ""))
+        # `from . import plot` binds a submodule, which has a page of its own.
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+            names += [(alias.asname or alias.name, node.module) for alias in node.names]
         elif isinstance(node, (ast.Assign, ast.AnnAssign)):
             targets = node.targets if isinstance(node, ast.Assign) else [node.target]
             names += [(t.id, "") for t in targets if isinstance(t, ast.Name)]
+        elif isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.append((node.name, ""))
     return [(n, m) for n, m in names if not n.startswith("_")]
 
 
