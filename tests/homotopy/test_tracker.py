@@ -88,6 +88,7 @@ def test_a_landing_whose_fresh_residual_passes_is_a_success():
     np.testing.assert_allclose(np.asarray(r.w), np.ones(10), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_failed_landing_is_tried_again():
     # One Newton iteration at alpha = 1 stops at residual 1e-6 (it was `endgame_failed`);
     # the second try, with chord iterations on the curve first, lands. In a batch the
@@ -337,6 +338,7 @@ def test_a_map_that_changes_while_it_runs_is_never_verified():
     assert float(r.residual) == pytest.approx(1.5)
 
 
+@pytest.mark.slow
 def test_without_the_fresh_trace_the_same_paths():
     anchors = jax.random.uniform(jax.random.PRNGKey(4), (6, 5), minval=-1, maxval=1)
     fresh = dh.track_batch(brown, anchors)
@@ -360,6 +362,7 @@ def test_pinned_homotopy_delegates_every_method():
     assert methods and all(name in vars(Pinned) for name in methods), methods
 
 
+@pytest.mark.slow
 def test_no_derivative_through_a_path_that_did_not_succeed():
     # flip's curve from (0, 0) runs off to infinity: the derivative used to be the implicit
     # function theorem's at the last point, 2.1e-4 in the case; it is NaN now.
@@ -386,6 +389,7 @@ def test_no_derivative_through_a_path_that_did_not_succeed():
     assert float(jax.grad(masked)(jnp.array(1.0))) == pytest.approx(1.0, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
     from dockhomotopy._homotopy import _batch
 
