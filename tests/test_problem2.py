@@ -173,6 +173,7 @@ def test_fixed_point_map_reproduces_the_example1_curves_of_before():
     np.testing.assert_allclose(np.asarray(r.w)[:, -1], 0.9769463696466911, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_bound_code_on_a_docking_with_no_root_within_the_horizon(example3):
     # A horizon of 0.05-0.2 s: docking with the target 24 m away at 10 m/s is not possible
     # that fast at any cost this map can balance, so every curve ends at a bound.
