@@ -387,8 +387,8 @@ def zero_curve(
     letters = "ABCDEFGHIJ"
     windows = []
     for letter, group in zip(letters, stretches):
-        # A few recorded points either side, so the turn's approach and exit show.
-        lo, hi = max(group[0] - 3, 0), min(group[-1] + 3, count - 1)
+        # The recorded points next to the stretch's first and last turns frame it.
+        lo, hi = max(group[0] - 1, 0), min(group[-1] + 1, count - 1)
         windows.append((lo, hi))
         ax.axvspan(s[lo], s[hi], color="0.85", zorder=0)
         ax.annotate(
@@ -416,7 +416,13 @@ def zero_curve(
 
     for k, (letter, group, (lo, hi)) in enumerate(zip(letters, stretches, windows)):
         panel = fig.add_subplot(grid[1, k])
-        panel.plot(s[lo : hi + 1], alpha[lo : hi + 1], ".-", color="tab:blue", lw=1.2, ms=3)
+        # Drawn a little past the frame, so that the curve leaves the panel where it goes on.
+        around = slice(max(lo - 1, 0), min(hi + 1, count - 1) + 1)
+        panel.plot(s[around], alpha[around], ".-", color="tab:blue", lw=1.2, ms=3)
+        ds, band = s[hi] - s[lo], alpha[lo : hi + 1]
+        da = max(np.ptp(band), 1e-12)
+        panel.set_xlim(s[lo] - 0.05 * ds, s[hi] + 0.05 * ds)
+        panel.set_ylim(band.min() - 0.15 * da, band.max() + 0.15 * da)
         panel.plot(s[group], alpha[group], "o", mfc="none", mec="tab:red", ms=6)
         panel.set_title(
             f"{letter}: {group.size} turning point{'s' * (group.size > 1)}", fontsize="small"
