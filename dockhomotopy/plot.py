@@ -43,6 +43,10 @@ class _NotebookFigure(Figure):
     # fresh kernel shows only "<Figure size ...>". IPython asks an object for `_repr_png_`
     # when no formatter is registered for its type; with one (after pyplot has drawn in the
     # kernel) that formatter is used instead. Either way the figure is shown once.
+    def __repr__(self) -> str:
+        # "<Figure size 900x600 with 1 Axes>", as for any Figure.
+        return super().__repr__().replace(type(self).__name__, "Figure", 1)
+
     def _repr_png_(self) -> bytes:
         buffer = io.BytesIO()
         self.savefig(buffer, format="png", bbox_inches="tight")

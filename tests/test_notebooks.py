@@ -1,5 +1,7 @@
-"""The notebooks run top to bottom (executed, with small settings) and are stored clean."""
+"""The notebooks run top to bottom (executed, with small settings) and are stored clean;
+executed, they show their figures as images and print no warnings."""
 
+import re
 from pathlib import Path
 
 import pytest
@@ -10,7 +12,21 @@ nbclient = pytest.importorskip("nbclient")
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
 # Small settings: every notebook reads these, so the suite runs them in seconds per cell.
-SMALL = {"DOCKHOMOTOPY_NOTEBOOK_ANCHORS": "8", "DOCKHOMOTOPY_NOTEBOOK_BETAS": "3"}
+SMALL = {
+    "DOCKHOMOTOPY_NOTEBOOK_ANCHORS": "8",
+    "DOCKHOMOTOPY_NOTEBOOK_BETAS": "3",
+    "DOCKHOMOTOPY_NOTEBOOK_FRAMES": "4",
+}
+
+# A cell that draws: a figure of dockhomotopy.plot, of pyplot, or an image shown.
+DRAWS = re.compile(
+    r"dhplot\.(robot_snapshots|zero_curve|solution_histogram|sweep_plot)\(|plt\.subplots\("
+    r"|\bImage\(|\bdisplay\("
+)
+
+
+def _images(cell) -> int:
+    return sum(any(key.startswith("image/") for key in out.get("data", {})) for out in cell.outputs)
 
 
 def test_there_are_notebooks():
@@ -37,7 +53,8 @@ def test_stored_without_outputs(path):
 def test_notebook_runs(path, monkeypatch):
     for key, value in SMALL.items():
         monkeypatch.setenv(key, value)
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+    # The kernel's own default backend (inline), as a user's fresh kernel has it.
+    monkeypatch.delenv("MPLBACKEND", raising=False)
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(
         nb,
@@ -57,3 +74,17 @@ def test_notebook_runs(path, monkeypatch):
     assert not errors
     ran = [c for c in nb.cells if c.cell_type == "code"]
     assert all(c.execution_count is not None for c in ran)
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        # What issue 15 saw: a figure shown as "<Figure size 700x450 with 2 Axes>" only.
+        for out in cell.outputs:
+            data = out.get("data", {})
+            if data.get("text/plain", "").startswith("<Figure"):
+                assert "image/png" in data, f"{path.name}: cell {i} shows a figure as text"
+        if DRAWS.search(cell.source):
+            assert _images(cell) >= 1, f"{path.name}: cell {i} draws but shows no image"
+        for out in cell.outputs:
+            if out.output_type == "stream" and out.name == "stderr":
+                assert "Warning" not in out.text, f"{path.name}: cell {i}: {out.text}"
+    assert sum(_images(c) for c in ran) >= 2, f"{path.name} shows fewer than 2 images"
