@@ -38,6 +38,14 @@ __all__ = [
 ]
 
 
+# Axis labels with units: of what every solution has, of unknowns (by name, as in
+# `problem.unknown_names`) and of the parameters this package's sweeps use.
+_TF_LABEL = "final time $t_f$ [s]"
+_COST_LABEL = "cost $L = \\int_0^{t_f} \\varphi\\,dt$ (SI units, angles in rad)"
+_UNKNOWN_LABELS = {"t_f": _TF_LABEL}
+_PARAMETER_LABELS = {"beta_deg": "target orientation β [deg]"}
+
+
 class _NotebookFigure(Figure):
     # A bare Figure has no pyplot manager, so Jupyter's inline backend never draws it and a
     # fresh kernel shows only "<Figure size ...>". IPython asks an object for `_repr_png_`
@@ -306,9 +314,6 @@ def _turning_stretches(s: np.ndarray, turns: np.ndarray, most: int) -> list[np.n
     return np.split(turns, splits + 1)
 
 
-_UNKNOWN_LABELS = {"t_f": "final time $t_f$ [s]"}
-
-
 def zero_curve(
     curve,
     component: int | str | None = None,
@@ -463,7 +468,7 @@ def solution_histogram(report, field: str = "tf", ax: Axes | None = None, *, bin
     values = np.concatenate(
         [np.full(s.count, getattr(s, attribute)) for s in report.solutions] or [np.zeros(0)]
     )
-    label = {"tf": "final time t_f [s]", "cost": "cost"}[field]
+    label = {"tf": _TF_LABEL, "cost": _COST_LABEL}[field]
     fig, ax = _axes(ax, (6.5, 4.0))
     if values.size:
         # Roots are discrete values: centre the bins on the data, even when all agree.
@@ -490,19 +495,13 @@ def solution_histogram(report, field: str = "tf", ax: Axes | None = None, *, bin
             transform=ax.transAxes,
         )
     ax.set_xlabel(label)
-    ax.set_ylabel("anchors")
+    ax.set_ylabel("anchors (paths reaching it)")
     ax.grid(True, alpha=0.3)
     ax.set_title(
         f"{report.reached}/{report.anchors} anchors reached a solution; "
         f"{len(report.solutions)} distinct"
     )
     return fig
-
-
-# Axis labels, with units, of the parameters and columns this package's sweeps produce.
-_PARAMETER_LABELS = {"beta_deg": "target orientation β [deg]"}
-_TF_LABEL = "final time $t_f$ [s]"
-_COST_LABEL = "cost $L = \\int_0^{t_f} \\varphi\\,dt$ (SI units, angles in rad)"
 
 
 def _final_time(row: dict) -> float:

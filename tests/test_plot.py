@@ -174,6 +174,8 @@ def test_solution_histogram(example1, field, tmp_path):
     (vline,) = [line for line in ax.get_lines() if line.get_ls() == "--"]
     assert vline.get_xdata()[0] == pytest.approx(value, rel=1e-12)
     assert f"{report.reached}/{report.anchors}" in ax.get_title()
+    assert ax.get_xlabel() == ("final time $t_f$ [s]" if field == "tf" else plot._COST_LABEL)
+    assert ax.get_ylabel().startswith("anchors")
 
 
 def test_solution_histogram_rejects_unknown_field(example1):
