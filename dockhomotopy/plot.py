@@ -363,7 +363,8 @@ def zero_curve(
         j = _component_index(component, names, y.shape[1] - 1)
         name = names[j] if names is not None else f"w[{j}]"
         label = _UNKNOWN_LABELS.get(name, name)
-    turns = _alpha_turning_points(alpha)
+    turns = _alpha_turning_points(alpha)  # indices: the markers and the zoomed stretches
+    num_turns = turns.size  # the count the title gives
     stretches = _turning_stretches(s, turns, int(zoom)) if ax is None and zoom else []
 
     if ax is None:
@@ -386,7 +387,7 @@ def zero_curve(
             mfc="none",
             mec="tab:red",
             ms=5,
-            label=f"turning points of α ({turns.size})",
+            label=f"turning points of α ({num_turns})",
         )
     ax.axhline(1.0, color="0.5", lw=0.8, ls=":")
     ax.axhline(0.0, color="0.5", lw=0.8, ls=":")
@@ -420,7 +421,7 @@ def zero_curve(
         reached = "reaches α = 1"
     else:
         reached = f"ends at α = {alpha[-1]:.3g}"
-    shape = f"α turns back {turns.size} times" if turns.size else "α monotone"
+    shape = f"α turns back {num_turns} times" if num_turns else "α monotone"
     ax.set_title(title or f"Homotopy zero curve ({count} points, {reached}, {shape})")
 
     for k, (letter, group, (lo, hi)) in enumerate(zip(letters, stretches, windows)):

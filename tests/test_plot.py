@@ -263,6 +263,16 @@ def test_zero_curve_from_a_tracked_path(tmp_path):
     _check_png(fig, tmp_path / "tracked.png", axes=len(fig.axes))
 
 
+def test_turning_points_agree_with_the_analysis_layer():
+    # The figure marks the points whose number `dh.alpha_turns` counts (once it exists).
+    alpha_turns = getattr(dh, "alpha_turns", None)
+    if alpha_turns is None:
+        pytest.skip("dh.alpha_turns is not in this version")
+    rng = np.random.default_rng(0)
+    for alpha in [np.cumsum(rng.normal(size=50)), np.repeat(rng.normal(size=20), 2), [0.0, 1.0]]:
+        assert plot._alpha_turning_points(alpha).size == alpha_turns(alpha)
+
+
 def test_zero_curve_rejects_bad_input():
     with pytest.raises(ValueError, match="unknown component"):
         plot.zero_curve(_curve([0.0, 1.0]), component="nope")
