@@ -6,7 +6,8 @@ Every function draws with Matplotlib's object API and returns the `Figure`; none
 so they work under any backend, including none (save with `fig.savefig(path)`), and a script
 that makes many figures holds none of them open. In Jupyter a returned figure shows as a PNG
 image, as a pyplot figure would. Pass `ax` (e.g. from `pyplot.subplots()`) to draw into an
-existing axes instead of a new figure.
+existing axes instead of a new figure (and `pyplot.show()` to see it in a window from a
+script).
 """
 
 from __future__ import annotations
