@@ -60,3 +60,12 @@ from ._targets import AbstractTarget as AbstractTarget
 from ._targets import FunctionTarget as FunctionTarget
 from ._targets import LinearTarget as LinearTarget
 from ._version import __version__ as __version__
+
+
+def __getattr__(name):
+    # `dh.plot` without importing matplotlib when the package is imported: it is an extra.
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module(".plot", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

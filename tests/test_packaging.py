@@ -67,7 +67,7 @@ def test_core_imports_without_matplotlib():
 def without_matplotlib(monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     monkeypatch.delitem(sys.modules, "dockhomotopy.plot", raising=False)
-    monkeypatch.delattr(dh, "plot", raising=False)
+    monkeypatch.delitem(vars(dh), "plot", raising=False)  # dh.plot is imported lazily
 
 
 @pytest.mark.parametrize(

@@ -319,3 +319,11 @@ def test_sweep_plot_labels_other_parameters():
     assert fig.axes[0].get_xlabel() == "link length $L_3$ [m]"
     empty = dh.SweepTable(parameter="beta_deg", rows=[], summaries=[], reports=[])
     assert plot.sweep_plot(empty).axes[0].get_xlabel() == "target orientation β [deg]"
+
+
+def test_plot_is_an_attribute_of_the_package():
+    import dockhomotopy as dh
+    import dockhomotopy.plot as plot_module
+
+    assert dh.plot is plot_module
+    assert callable(dh.plot.animate)
