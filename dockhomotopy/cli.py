@@ -154,9 +154,19 @@ def _save_figure(fig, path) -> None:
     write_bytes(path, lambda f: fig.savefig(f, dpi=120, format=fmt))
 
 
+def _plot_module(what: str):
+    # matplotlib is an extra (`dockhomotopy[plot]`): one line before any work, if missing.
+    try:
+        from . import plot
+    except ImportError as e:
+        raise ValueError(f"{what}: {e}") from None
+    return plot
+
+
 def _run_solve(ns) -> int:
     if ns.plot is not None:
         check_writable(ns.plot, "--plot")
+        _plot_module("--plot")
     problem, args, label = _example(ns.example, ns.beta)
     check_solve_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
@@ -189,6 +199,7 @@ def _run_sweep(ns) -> int:
     check_writable(json_path, "--out (its JSON)")
     if ns.plot is not None:
         check_writable(ns.plot, "--plot")
+        _plot_module("--plot")
     values = ns.beta
     problem, _ = dh.example1(values[0])
     check_solve_fits(ns.anchors, problem)
@@ -241,9 +252,8 @@ def _placeholder(path: Path, text: str) -> None:
     _save_figure(fig, path)
 
 
-def _draw_figures(report: dh.ReproduceReport, out: Path) -> list[Path]:
+def _draw_figures(report: dh.ReproduceReport, out: Path, plot) -> list[Path]:
     # Figures 3-6 (the best motion of each case) and Figure 7 (Example 3's zero curve).
-    from . import plot
 
     files = []
     for case in report.cases.values():
@@ -278,6 +288,7 @@ def _draw_figures(report: dh.ReproduceReport, out: Path) -> list[Path]:
 
 
 def _run_reproduce(ns) -> int:
+    plot = _plot_module("reproduce (its figures)")
     out = Path(ns.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: is a file, not a directory")
@@ -289,7 +300,7 @@ def _run_reproduce(ns) -> int:
     out.mkdir(parents=True, exist_ok=True)
     _log(f"[6/{STAGES}] figures")
     start = time.perf_counter()
-    files = _draw_figures(report, out)
+    files = _draw_figures(report, out, plot)
     _log(f"  done ({time.perf_counter() - start:.1f} s)")
     print(report.text())
     write_text(out / "results.md", report.markdown([p.name for p in files]))
