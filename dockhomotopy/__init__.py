@@ -26,6 +26,7 @@ _jax.config.update("jax_enable_x64", True)
 # The homotopy tracker (problem-agnostic).
 # Experiments: many anchors, sweeps, analysis of what was found.
 from ._analysis import Solution as Solution
+from ._analysis import alpha_turning_points as alpha_turning_points
 from ._analysis import alpha_turns as alpha_turns
 from ._examples import example1 as example1
 from ._examples import example1_args as example1_args

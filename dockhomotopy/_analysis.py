@@ -126,17 +126,31 @@ def relate(solutions: list[Solution], angular, rtol: float = 1e-7) -> None:
                 a.related.append((j, "mirror"))
 
 
-def alpha_turns(alpha) -> int:
-    """How often alpha turns back along a zero curve: the points where continuation in
-    alpha alone would have had to stop (the paper's Figure 7).
+def alpha_turning_points(alpha) -> np.ndarray:
+    """Where alpha turns back along a zero curve: the points where continuation in alpha
+    alone would have had to stop (the paper's Figure 7).
 
     **Arguments:**
 
     - `alpha`: alpha at the recorded points of one curve, in order, `(T,)`.
 
-    **Returns:** the number of sign changes of the steps in alpha (steps of zero are
-    passed over).
+    **Returns:** the indices `(K,)` of the points where the steps in alpha change sign: a
+    local maximum or minimum of alpha along the curve (steps of zero are passed over).
     """
-    d = np.sign(np.diff(np.asarray(alpha)))
-    d = d[d != 0]
-    return int(np.sum(d[1:] != d[:-1]))
+    step = np.sign(np.diff(np.asarray(alpha, float)))
+    moving = np.flatnonzero(step != 0)
+    step = step[moving]
+    return moving[1:][step[1:] != step[:-1]]
+
+
+def alpha_turns(alpha) -> int:
+    """How often alpha turns back along a zero curve: the number of
+    `alpha_turning_points(alpha)`.
+
+    **Arguments:**
+
+    - `alpha`: alpha at the recorded points of one curve, in order, `(T,)`.
+
+    **Returns:** the count, an `int`.
+    """
+    return int(alpha_turning_points(alpha).size)

@@ -212,6 +212,12 @@ def test_importing_the_package_switches_on_float64():
 )
 def test_alpha_turns(alpha, turns):
     assert dh.alpha_turns(np.asarray(alpha)) == turns
+    points = dh.alpha_turning_points(np.asarray(alpha))
+    assert points.size == turns
+    # Each is a local maximum or minimum of alpha (a plateau counts at its last point).
+    for i in points:
+        before = next(a for a in reversed(alpha[:i]) if a != alpha[i])
+        assert (alpha[i] - before) * (alpha[i] - alpha[i + 1]) > 0
 
 
 def test_relations():
