@@ -35,7 +35,7 @@ except ImportError as e:
         "pip install 'dockhomotopy[plot]'"
     ) from e
 
-from ._analysis import alpha_turns
+from ._analysis import alpha_turning_points
 from ._files import check_writable, write_bytes
 
 __all__ = [
@@ -299,18 +299,6 @@ def _component_index(component: int | str, names: Sequence[str] | None, size: in
     return index % size
 
 
-def _alpha_turning_points(alpha) -> np.ndarray:
-    # Where a zero curve's alpha changes direction: the indices (K,) of the recorded points
-    # of `alpha` (C,) that are a local maximum or minimum of alpha along the curve (steps
-    # that leave alpha unchanged are skipped); continuation in alpha would stop at each.
-    # The one place in this module that decides what a turning point is: the same count
-    # as `dockhomotopy reproduce` reports, to be replaced by the analysis layer's function.
-    step = np.sign(np.diff(np.asarray(alpha, float)))
-    moving = np.flatnonzero(step != 0)
-    step = step[moving]
-    return moving[1:][step[1:] != step[:-1]]
-
-
 def _turning_stretches(s: np.ndarray, turns: np.ndarray, most: int) -> list[np.ndarray]:
     # Turning points closer than a tenth of the arc length form one stretch; at most `most`
     # stretches, split at the widest gaps.
@@ -372,8 +360,8 @@ def zero_curve(
         j = _component_index(component, names, y.shape[1] - 1)
         name = names[j] if names is not None else f"w[{j}]"
         label = _UNKNOWN_LABELS.get(name, name)
-    turns = _alpha_turning_points(alpha)  # indices: the markers and the zoomed stretches
-    num_turns = alpha_turns(alpha)  # the count the title gives
+    turns = alpha_turning_points(alpha)  # indices: the markers and the zoomed stretches
+    num_turns = turns.size  # the count the title gives
     stretches = _turning_stretches(s, turns, int(zoom)) if ax is None and zoom else []
 
     if ax is None:

@@ -264,13 +264,14 @@ def test_zero_curve_from_a_tracked_path(tmp_path):
 
 
 def test_turning_points_agree_with_the_analysis_layer():
-    # The figure marks the points whose number `dh.alpha_turns` counts (once it exists).
-    alpha_turns = getattr(dh, "alpha_turns", None)
-    if alpha_turns is None:
-        pytest.skip("dh.alpha_turns is not in this version")
+    # The figure marks `dh.alpha_turning_points`, whose number `dh.alpha_turns` counts: the
+    # sign changes of the non-zero steps in alpha.
     rng = np.random.default_rng(0)
     for alpha in [np.cumsum(rng.normal(size=50)), np.repeat(rng.normal(size=20), 2), [0.0, 1.0]]:
-        assert plot._alpha_turning_points(alpha).size == alpha_turns(alpha)
+        steps = np.sign(np.diff(alpha))
+        steps = steps[steps != 0]
+        expected = int(np.sum(steps[1:] != steps[:-1]))
+        assert dh.alpha_turning_points(alpha).size == dh.alpha_turns(alpha) == expected
 
 
 def test_zero_curve_rejects_bad_input():
