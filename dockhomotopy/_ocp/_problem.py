@@ -356,16 +356,13 @@ class DockingProblem(eqx.Module):
         return _rows(rdot - self.target.velocity(t_f, args), self.match_velocity)
 
     def _flow_with_derivatives(self, qdot0, t_f, args):
-        # One forward-mode pass gives the flow map and its n + 1 directional derivatives.
+        # The flow map and its n + 1 directional derivatives (the shooting's own JVP rule
+        # makes their second derivatives cheap under the tracker's Jacobian).
         n = self.num_coordinates
-
-        def pq(z):
-            end = self.flow(z[:n], z[n], args)
-            return jnp.concatenate([end.q_f, end.qdot_f]), end
-
-        z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
-        jac, end = jax.jacfwd(pq, has_aux=True)(z)
-        return end, jac[:n], jac[n:]
+        c0 = self.initial_configuration(args)
+        y_f, jac, ok = self.shooting.flow_derivatives(self.euler_lagrange, c0, qdot0, t_f, args)
+        end = Endpoint(y_f[:n], y_f[n : 2 * n], t_f, y_f[2 * n], ok)
+        return end, jac[:n], jac[n : 2 * n]
 
     def _gradients(self, end: Endpoint, dp1, dp2, args):
         # u_j (eq. 11) and, for Problem 2, v_j (eq. 19) as rows, in (q_f, t_f) coordinates.

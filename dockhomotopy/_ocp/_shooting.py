@@ -115,6 +115,42 @@ class Shooting(eqx.Module):
         q_f, qdot_f, cost = (jnp.where(ok, y, jnp.nan) for y in (q_f, qdot_f, cost))
         return q_f, qdot_f, cost, ok
 
+    def flow_derivatives(
+        self,
+        euler_lagrange: EulerLagrange,
+        c0: Float[Array, " n"],
+        qdot0: Float[Array, " n"],
+        t_f: Scalar,
+        args: PyTree,
+    ) -> tuple[Float[Array, " 2n+1"], Float[Array, "2n+1 n+1"], Bool[Array, ""]]:
+        """The end of the extremal and its first derivatives in (q̇(0), t_f).
+
+        The derivatives are forward-mode sensitivities of the integration (of the discrete
+        solution, step-size control included). Differentiating the result again, as the
+        tracker's Jacobian of Problem 2's residual does, goes through a custom JVP: it
+        forms the second derivatives in (q̇(0), t_f) once, from the primal point alone,
+        and contracts them with every tangent. Plain nested forward mode would carry each
+        of the Jacobian's tangents through the integration, the multipliers' directions
+        included, in which the flow does not vary. Tangents in `c0`, `args` or the
+        Lagrangian (the implicit function theorem's derivatives in `args`) fall back to
+        plain forward mode.
+
+        **Arguments:**
+
+        - `euler_lagrange`: the equations of the extremals.
+        - `c0`: the initial configuration C₀, shape `(n,)`.
+        - `qdot0`: the initial velocity q̇(0), shape `(n,)`.
+        - `t_f`: the final time (any real number).
+        - `args`: passed to φ.
+
+        **Returns:**
+
+        `(y_f, jac, ok)`: y_f = (q(t_f), q̇(t_f), cost), shape `(2n + 1,)`; its Jacobian in
+        (q̇(0), t_f), shape `(2n + 1, n + 1)`; and whether the ODE solve succeeded (where
+        it did not, `y_f` and `jac` are NaN).
+        """
+        return _flow_derivatives(self, euler_lagrange, c0, qdot0, t_f, args)
+
     def _fixed_steps(self, euler_lagrange, c0, qdot0, t_f, args):
         # The solver's own steps, called directly: with no error control there is nothing
         # for diffeqsolve's loop to decide, and under jacfwd and vmap its bookkeeping cost
@@ -124,12 +160,17 @@ class Shooting(eqx.Module):
         term = diffrax.ODETerm(_normalised_field)
         data = (euler_lagrange, t_f, args)
         dt = 1.0 / self.steps
-        solver_state = self.solver.init(term, 0.0, dt, y, data)
+        solver = self.solver
+        if getattr(solver, "scan_kind", "lax") is None:
+            # A Runge–Kutta solver loops over its stages; its default loop is reverse-mode
+            # only, and the shooting is differentiated in forward mode.
+            solver = eqx.tree_at(lambda s: s.scan_kind, solver, "lax", is_leaf=lambda x: x is None)
+        solver_state = solver.init(term, 0.0, dt, y, data)
 
         def one(i, carry):
             y, solver_state, ok = carry
             t0 = i * dt
-            y, _, _, solver_state, result = self.solver.step(
+            y, _, _, solver_state, result = solver.step(
                 term, t0, t0 + dt, y, data, solver_state, False
             )
             return y, solver_state, ok & (result == diffrax.RESULTS.successful)
@@ -164,3 +205,50 @@ class Shooting(eqx.Module):
         sol = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(ts=taus))
         ok = sol.result == diffrax.RESULTS.successful
         return tuple(jnp.where(ok, y, jnp.nan) for y in sol.ys)
+
+
+def _first_order(shooting, euler_lagrange, c0, z, args):
+    # y_f and its Jacobian in z = (q̇(0), t_f), by forward mode through the integration.
+    n = z.shape[0] - 1
+
+    def end(z_):
+        q_f, qdot_f, cost, ok = shooting.flow(euler_lagrange, c0, z_[:n], z_[n], args)
+        y_f = jnp.concatenate([q_f, qdot_f, jnp.reshape(cost, (1,))])
+        return y_f, (y_f, ok)
+
+    jac, (y_f, ok) = jax.jacfwd(end, has_aux=True)(z)
+    return y_f, jac, ok
+
+
+def _plain_flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args):
+    z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+    return _first_order(shooting, euler_lagrange, c0, z, args)
+
+
+@eqx.filter_custom_jvp
+def _flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args):
+    return _plain_flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args)
+
+
+@_flow_derivatives.def_jvp
+def _flow_derivatives_jvp(primals, tangents):
+    shooting, euler_lagrange, c0, qdot0, t_f, args = primals
+    t_shooting, t_lagrange, t_c0, t_qdot0, t_tf, t_args = tangents
+    if any(jax.tree_util.tree_leaves(t) for t in (t_shooting, t_lagrange, t_c0, t_args)):
+        # Derivatives in the problem's data: plain forward mode.
+        return eqx.filter_jvp(_plain_flow_derivatives, primals, tangents)
+    z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+    dtype = z.dtype
+    t_qdot0 = jnp.zeros_like(qdot0) if t_qdot0 is None else t_qdot0
+    t_tf = jnp.zeros((), dtype) if t_tf is None else t_tf
+    t_z = jnp.concatenate([t_qdot0, jnp.reshape(t_tf, (1,))])
+
+    # The second derivatives in z depend on the primal point alone: under a Jacobian (this
+    # rule vmapped over tangents) they are formed once per point and contracted with each
+    # tangent, instead of every tangent being carried through the integration.
+    def first(z_):
+        y_f, jac, ok = _first_order(shooting, euler_lagrange, c0, z_, args)
+        return jac, (y_f, jac, ok)
+
+    second, (y_f, jac, ok) = jax.jacfwd(first, has_aux=True)(z)
+    return (y_f, jac, ok), (jac @ t_z, second @ t_z, None)

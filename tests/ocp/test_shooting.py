@@ -106,3 +106,34 @@ def test_fixed_steps_match_diffeqsolve():
             np.testing.assert_allclose(got, want[-1], rtol=1e-13, atol=1e-13)
     nan = Shooting(solver=diffrax.Euler(), steps=1).flow(el, C0, V * jnp.nan, 1.0, None)
     assert not bool(nan[3]) and np.all(np.isnan(nan[0]))
+
+
+def test_flow_derivatives_second_order_rule():
+    # flow_derivatives' custom JVP (second derivatives formed once per point) gives the
+    # derivatives plain nested forward mode gives, in (q̇(0), t_f) and, through the
+    # fallback, in the problem data C₀. Three fixed Tsit5 steps keep the compile cheap; the
+    # rule does not depend on how the flow is integrated.
+    from dockhomotopy._ocp._shooting import _plain_flow_derivatives
+
+    shooting = Shooting(steps=3)
+    el = EulerLagrange(WeightedSpeed())
+
+    def custom(z, c0):
+        return shooting.flow_derivatives(el, c0, z[:5], z[5], None)[:2]
+
+    def plain(z, c0):
+        return _plain_flow_derivatives(shooting, el, c0, z[:5], z[5], None)[:2]
+
+    z = jnp.concatenate([V, jnp.array([1.3])])
+    for fn in (custom, plain):
+        assert all(bool(jnp.all(jnp.isfinite(x))) for x in fn(z, C0))
+    got = jax.jit(jax.jacfwd(custom))(z, C0)
+    want = jax.jit(jax.jacfwd(plain))(z, C0)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+    assert float(jnp.max(jnp.abs(got[1]))) > 1e-3  # curved extremals: non-zero second derivatives
+    dc0 = jnp.array([0.1, -0.2, 0.3, 0.05, -0.1])
+    got = jax.jit(lambda c: jax.jvp(lambda c_: custom(z, c_), (c,), (dc0,))[1])(C0)
+    want = jax.jit(lambda c: jax.jvp(lambda c_: plain(z, c_), (c,), (dc0,))[1])(C0)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
