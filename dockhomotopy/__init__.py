@@ -16,16 +16,26 @@ from ._examples import example2_args as example2_args
 from ._examples import example3 as example3
 from ._examples import weighted_example as weighted_example
 from ._homotopy._batch import track_batch as track_batch
+from ._homotopy._interpolation import CurvePoint as CurvePoint
+from ._homotopy._iterate import AbstractTracker as AbstractTracker
+from ._homotopy._linalg import LU as LU
+from ._homotopy._linalg import QR as QR
+from ._homotopy._linalg import AbstractLinearSolver as AbstractLinearSolver
+from ._homotopy._linalg import AutoLinearSolver as AutoLinearSolver
+from ._homotopy._linalg import GaussJordan as GaussJordan
 from ._homotopy._maps import AbstractHomotopy as AbstractHomotopy
 from ._homotopy._maps import CustomHomotopy as CustomHomotopy
 from ._homotopy._maps import FixedPointHomotopy as FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow as NormalFlow
+from ._homotopy._normal_flow import NormalFlowState as NormalFlowState
 from ._homotopy._region import BoundedHomotopy as BoundedHomotopy
 from ._homotopy._region import Region as Region
 from ._homotopy._results import RESULTS as RESULTS
 from ._homotopy._results import Curve as Curve
 from ._homotopy._results import TrackResult as TrackResult
 from ._homotopy._results import count_results as count_results
+from ._homotopy._results import from_optimistix as from_optimistix
+from ._homotopy._results import to_optimistix as to_optimistix
 from ._homotopy._track import track as track
 
 # The optimal-control formulation (the paper's Section 2) and the paper's robot and targets.

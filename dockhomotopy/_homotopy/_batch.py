@@ -27,14 +27,16 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from . import _iterate
 from ._fresh import FreshMap
 from ._implicit import stop_gradient_arrays
-from ._linalg import resolve
+from ._iterate import AbstractTracker
+from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
 from ._memory import check_fits, default_max_lanes
-from ._normal_flow import INT32_MAX, NormalFlow
+from ._options import INT32_MAX
 from ._results import TrackResult
-from ._track import as_solver, prepare, with_implicit_derivative
+from ._track import as_solver, prepare
 
 
 def _take(tree, idx):
@@ -45,10 +47,14 @@ def _put(tree, idx, sub):
     return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), tree, sub)
 
 
-def start(solver: NormalFlow, homotopy: AbstractHomotopy, anchors: Array, args: Any):
+def start(solver: AbstractTracker, homotopy: AbstractHomotopy, anchors: Array, args: Any):
     """The initial state of every lane."""
-    hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
-    return jax.vmap(lambda a: solver.init(hom, a, args_nd))(anchors)
+    return jax.vmap(lambda a: _iterate.start(solver, homotopy, a, args))(anchors)
+
+
+def stopped(solver: AbstractTracker, homotopy, anchors, args, states):
+    """Which lanes' loops have stopped (`terminate`), one flag per lane."""
+    return jax.vmap(lambda a, st: solver.terminate(homotopy, a, args, st)[0])(anchors, states)
 
 
 def advance(
@@ -83,18 +89,12 @@ def advance(
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
 
     def run_chunk(state, a):
-        # A fixed trip count, with ended lanes held: under vmap a while loop would add a
-        # batched predicate and a select of the whole state to every iteration.
-        def body(_, st):
-            new = solver.step(hom, a, args_nd, st)
-            ended = solver.terminate(st)
-            return jax.tree_util.tree_map(lambda x, y: jnp.where(ended, y, x), new, st)
-
-        return jax.lax.fori_loop(0, chunk, body, state)
+        return _iterate.advance(solver, hom, a, args_nd, state, steps=chunk)
 
     def more(carry):
         states, slots, nxt, _ = carry
-        running = ~jax.vmap(solver.terminate)(_take(states, queue[slots]))
+        lanes = queue[slots]
+        running = ~stopped(solver, hom, anchors[lanes], args_nd, _take(states, lanes))
         active = jnp.sum(running)
         drained = (nxt >= count) & (active <= stop_below)
         return ((active > 0) | (nxt < count)) & ~drained
@@ -107,7 +107,7 @@ def advance(
         lanes = queue[slots]
         sub = jax.vmap(run_chunk)(_take(states, lanes), anchors[lanes])
         states = _put(states, lanes, sub)
-        ended = jax.vmap(solver.terminate)(sub)
+        ended = stopped(solver, hom, anchors[lanes], args_nd, sub)
         position = nxt + jnp.cumsum(ended) - 1
         refill = ended & (position < count)
         slots = jnp.where(refill, position, slots)
@@ -132,8 +132,8 @@ _RELAND_WIDTH = 8
 
 def _land_again(solver, hom, anchors, args, states, landings):
     # Under vmap a second end game for every lane would cost every lane the longest one;
-    # the failed lanes (few: none in 32768 Brown n = 10 paths) are gathered instead.
-    todo = ~jax.vmap(solver.landed)(states, landings) & states.crossed
+    # the failed lanes (usually few or none) are gathered instead.
+    todo = ~jax.vmap(solver.landed)(states, landings)
     width = min(_RELAND_WIDTH, anchors.shape[0])
 
     def body(carry):
@@ -151,14 +151,14 @@ def _land_again(solver, hom, anchors, args, states, landings):
 
 
 def finish(solver, homotopy, anchors, args, states) -> TrackResult:
-    """The end game and verified results of every lane, with IFT derivatives."""
+    """The end game and results of every lane, with IFT derivatives."""
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
     landings = jax.vmap(lambda a, st: solver.land(hom, a, args_nd, st))(anchors, states)
-    landings = _land_again(solver, hom, anchors, args_nd, states, landings)
-    results = jax.vmap(lambda a, st, ld: solver.postprocess(hom, a, args_nd, st, ld))(
+    if landings is not None:
+        landings = _land_again(solver, hom, anchors, args_nd, states, landings)
+    return jax.vmap(lambda a, st, ld: _iterate.finish(solver, homotopy, a, args, st, ld))(
         anchors, states, landings
     )
-    return jax.vmap(lambda r, a: with_implicit_derivative(r, homotopy, a, args))(results, anchors)
 
 
 def run_pool(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackResult:
@@ -182,7 +182,7 @@ def _advance_tier(
         solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below, pool,
         rounds,
     )  # fmt: skip
-    return states, pool, more, jax.vmap(solver.terminate)(states)
+    return states, pool, more, stopped(solver, homotopy, anchors, args, states)
 
 
 # `run_tiers` returns to the host about this often (seconds), so that Ctrl-C (or another
@@ -323,14 +323,16 @@ def _pool_size(name: str, value) -> int:
 
 
 def _check_devices(solver, n1, devices):
+    linear_solver = getattr(solver, "linear_solver", None)
+    if not isinstance(linear_solver, AbstractLinearSolver):
+        return
     if len(devices) > 1 and any(d.platform == "cpu" for d in devices):
-        method = resolve(solver.linear_solver, n1)
-        if method != "gauss":
+        if linear_solver.uses_lapack(n1):
             raise ValueError(
-                f"track_batch over {len(devices)} CPU devices needs "
-                f"NormalFlow(linear_solver='gauss'), got linear_solver="
-                f"{solver.linear_solver!r} (-> {method!r} for {n1 - 1} unknowns): jaxlib's "
-                "LAPACK kernels can deadlock when several host devices run at once."
+                f"track_batch over {len(devices)} CPU devices needs a linear solver without "
+                f"LAPACK calls, NormalFlow(linear_solver=GaussJordan()); got "
+                f"{linear_solver!r} (-> {linear_solver.resolve(n1)!r} for {n1 - 1} unknowns): "
+                "jaxlib's LAPACK kernels can deadlock when several host devices run at once."
             )
 
 
@@ -338,8 +340,9 @@ def track_batch(
     fn: Callable[[Float[Array, " n"], PyTree], Float[Array, " n"]] | None,
     anchors: Float[ArrayLike, "N n"],
     args: PyTree = None,
+    solver: AbstractTracker | None = None,
+    options: dict | None = None,
     *,
-    options: NormalFlow | dict | None = None,
     homotopy: AbstractHomotopy | None = None,
     width: int = 64,
     chunk: int = 8,
@@ -350,23 +353,24 @@ def track_batch(
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
     Every path gets its own `result` code: a failing path (non-finite map, a curve running
-    off to infinity, ...) never stops the others.
+    off to infinity, ...) never stops the others, and a batch never raises for one (there
+    is no `throw`).
 
     **Arguments:**
 
-    - `fn`, `args`, `options`, `homotopy`, `fresh`: as for `track` (the map is traced
-        afresh once per call, and every path is verified with that trace).
+    - `fn`, `args`, `solver`, `options`, `homotopy`, `fresh`: as for `track` (the map is
+        traced afresh once per call, and every path is verified with that trace).
     - `anchors`: `Float[Array, "N n"]`, one anchor per row.
     - `width`: how many paths advance side by side (lanes of the vectorised step).
     - `chunk`: steps each lane takes between refills of finished lanes.
     - `devices`: the devices to spread the batch over; default `jax.devices()`. With more
         than one, the anchors are split evenly and each device tracks its share (on
-        CPU devices the linear solver must then be "gauss", which "auto" is up to 24
-        unknowns).
+        CPU devices the linear solver must then make no LAPACK call: `GaussJordan()`,
+        which `AutoLinearSolver()` is up to 24 unknowns).
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
         consecutive parts of this size, with the same result lane for lane, so that its
-        memory stays bounded (a lane peaks at about 9 KB for n = 9, most of it in the end
-        game). Default: 65536, or fewer to stay within a quarter of the available memory.
+        memory stays bounded (most of a lane's memory is the end game's Jacobians).
+        Default: 65536, or fewer to stay within a quarter of the available memory.
 
     **Returns:**
 
@@ -380,11 +384,12 @@ def track_batch(
     width, chunk = _pool_size("width", width), _pool_size("chunk", chunk)
     if max_lanes is not None:
         max_lanes = _pool_size("max_lanes", max_lanes)
+    solver = as_solver(solver, options)
     shape = np.shape(anchors)
     if len(shape) == 2 and not isinstance(anchors, jax.core.Tracer):
         # Before the anchors are converted (a copy): what cannot fit is refused first.
-        check_fits(shape[0], shape[1], as_solver(options).record, what="track_batch")
-    solver, hom, anchors = prepare(fn, anchors, args, options, homotopy, 2, "anchors")
+        check_fits(shape[0], shape[1], solver.record, what="track_batch")
+    hom, anchors = prepare(fn, anchors, args, solver, homotopy, 2, "anchors")
     devices = tuple(jax.devices() if devices is None else devices)
     _check_devices(solver, anchors.shape[1] + 1, devices)
     traced = any(

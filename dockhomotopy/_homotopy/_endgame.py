@@ -1,12 +1,12 @@
 """Landing exactly on alpha = 1 (after HOMPACK's ROOTNF).
 
-Once a step has carried the curve across alpha = 1, the bracketing points (s0, y0) and
-(s1, y1) and their tangents define a Hermite cubic. Bisection on that cubic estimates the
+Once a step has carried the curve across alpha = 1, the two accepted points around it and
+their tangents define a Hermite cubic. Bisection on that cubic estimates the
 arc length where alpha = 1; the interpolated point is corrected back onto the curve by
 normal-flow Newton steps (well conditioned, since the homotopy's Jacobian keeps full rank
 along the curve even where dF/dw is nearly singular) and replaces the bracket end on its
-side of alpha = 1. Up to `chord_iters` such chord iterations shrink the bracket (none with
-the tracker's default: Newton from the interpolated point landed the same roots); then w is
+side of alpha = 1. Up to `chord_iters` such chord iterations shrink the bracket (none by
+default: Newton starts from the interpolated point); then w is
 polished by Newton's method on F(w) = rho(1, w) with alpha held at exactly 1, and the answer
 is verified by a fresh evaluation of the residual.
 """
@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ._interpolation import hermite
-from ._linalg import newton_and_tangent, square_solve
+from ._interpolation import CurvePoint, hermite, select
+from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
 
 _BISECTIONS = 40
@@ -29,6 +29,8 @@ _CHORD_CORRECTIONS = 2
 
 
 class Landing(eqx.Module):
+    """What the end game found (see `land_on_one`)."""
+
     w: Float[Array, " n"]
     converged: Bool[Array, ""]
     finite: Bool[Array, ""]
@@ -37,20 +39,20 @@ class Landing(eqx.Module):
     num_jac: Int[Array, ""]
 
 
-def _alpha_one_with_tangent(s0, y0, yp0, s1, y1, yp1):
+def _alpha_one_with_tangent(p0: CurvePoint, p1: CurvePoint):
     # alpha - 1 changes sign over the bracket, but the cubic need not be monotone there (the
     # curve may be turning back just past alpha = 1), so bisect: it keeps the sign change.
-    g0 = y0[0] - 1
+    g0 = p0.y[0] - 1
 
     def bisect(_, bracket):
         lo, hi = bracket
         mid = 0.5 * (lo + hi)
-        g, _ = hermite(s0, y0, yp0, s1, y1, yp1, mid)
+        g, _ = hermite(p0, p1, mid)
         same = jnp.sign(g[0] - 1) == jnp.sign(g0)
         return jnp.where(same, mid, lo), jnp.where(same, hi, mid)
 
-    lo, hi = jax.lax.fori_loop(0, _BISECTIONS, bisect, (s0, s1))
-    y, yp = hermite(s0, y0, yp0, s1, y1, yp1, 0.5 * (lo + hi))
+    lo, hi = jax.lax.fori_loop(0, _BISECTIONS, bisect, (p0.s, p1.s))
+    y, yp = hermite(p0, p1, 0.5 * (lo + hi))
     return y, yp / jnp.linalg.norm(yp)
 
 
@@ -60,28 +62,24 @@ def land_on_one(
     args: Any,
     *,
     crossed: Bool[Array, ""],
-    s0,
-    y0,
-    yp0,
-    s1,
-    y1,
-    yp1,
+    previous: CurvePoint,
+    current: CurvePoint,
     rtol: float,
     atol: float,
     max_iters: int,
     chord_iters: int,
-    method: str,
+    linear_solver: AbstractLinearSolver,
 ) -> Landing:
-    """The root of F near where the tracked curve crossed alpha = 1.
+    """The root of F near where the tracked curve crossed alpha = 1, between the accepted
+    points `previous` and `current`.
 
     Where `crossed` is False nothing is solved and `w` is the last point's w, with its
     residual ||rho(1, w)|| evaluated afresh, so every path reports one.
 
     **Returns:** a `Landing` with `w` (n), `converged` (the last Newton step met
     `rtol * ||w|| + atol`), `finite`, `residual` ||F(w)||_2, `last_chord` (the distance from
-    the previous accepted point to (1, w)), and `num_jac`.
+    `previous` to (1, w)), and `num_jac`.
     """
-    y_prev = y0
 
     def chord_cond(c):
         i, lo, hi, z = c
@@ -89,25 +87,22 @@ def land_on_one(
 
     def chord_body(c):
         i, lo, hi, _ = c
-        z, t = _alpha_one_with_tangent(*lo, *hi)
+        z, t = _alpha_one_with_tangent(lo, hi)
         for _ in range(_CHORD_CORRECTIONS):
             r, jac = homotopy.value_and_jacobian(z, a, args)
-            nt = newton_and_tangent(jac, r, t, method)
+            nt = linear_solver.newton_and_tangent(jac, r, t)
             z, t = z - nt.step, nt.tangent
         ok = jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(t))
-        sigma = lo[0] + jnp.linalg.norm(z - lo[1])
-        point = (sigma, z, t)
-        below = ok & (z[0] < 1)
-        above = ok & (z[0] >= 1)
-        lo = jax.tree_util.tree_map(lambda p, q: jnp.where(below, p, q), point, lo)
-        hi = jax.tree_util.tree_map(lambda p, q: jnp.where(above, p, q), point, hi)
-        z = jnp.where(ok, z, hi[1])
+        point = CurvePoint(lo.s + jnp.linalg.norm(z - lo.y), z, t)
+        lo = select(ok & (z[0] < 1), point, lo)
+        hi = select(ok & (z[0] >= 1), point, hi)
+        z = jnp.where(ok, z, hi.y)
         return i + 1, lo, hi, z
 
-    chord0 = (jnp.zeros((), jnp.int32), (s0, y0, yp0), (s1, y1, yp1), y1)
+    chord0 = (jnp.zeros((), jnp.int32), previous, current, current.y)
     chords, lo, hi, z = jax.lax.while_loop(chord_cond, chord_body, chord0)
-    guess, _ = _alpha_one_with_tangent(*lo, *hi)
-    w0 = jnp.where(crossed, guess[1:], y1[1:])
+    guess, _ = _alpha_one_with_tangent(lo, hi)
+    w0 = jnp.where(crossed, guess[1:], current.y[1:])
 
     def cond(c):
         w, k, converged, failed = c
@@ -116,7 +111,7 @@ def land_on_one(
     def body(c):
         w, k, _, _ = c
         f, jac = homotopy.target_value_and_jacobian(w, a, args)
-        dw, _ = square_solve(jac, f, method)
+        dw, _ = linear_solver.newton_step(jac, f)
         w_new = w - dw
         finite = jnp.all(jnp.isfinite(w_new))
         converged = finite & (jnp.linalg.norm(dw) <= rtol * jnp.linalg.norm(w_new) + atol)
@@ -133,6 +128,6 @@ def land_on_one(
         converged=converged,
         finite=finite,
         residual=jnp.where(jnp.isfinite(residual), residual, jnp.inf),
-        last_chord=jnp.linalg.norm(y_end - y_prev),
+        last_chord=jnp.linalg.norm(y_end - previous.y),
         num_jac=k + _CHORD_CORRECTIONS * chords,
     )

@@ -15,8 +15,8 @@ the user's code evaluates it now, is within `residual_tol`. Whatever the fingerp
 (a map that changes while it runs, or is not deterministic) the check still sees; such a
 path is `stale_map`.
 
-Measured on Example 1 (one core): the trace and fingerprint take about 20 ms a call (its
-residual's Python runs once), tracking 1024 anchors about 48 ms.
+The trace and fingerprint cost one run of the map's Python per call (`benchmarks/README.md`,
+"Tracker options", has the measurement).
 """
 
 from __future__ import annotations
@@ -152,16 +152,17 @@ class FreshMap:
             def code(stale, result):
                 return RESULTS.where(stale, RESULTS.stale_map, result)
 
-            w = jax.lax.stop_gradient(result.w)
+            w = jax.lax.stop_gradient(result.value)
             batched = w.ndim == 2
             residual = (jax.vmap(norm) if batched else norm)(w, anchors)
-            ok = result.success & (residual <= residual_tol)
-            stale = result.success & ~ok
+            succeeded = result.result == RESULTS.successful
+            ok = succeeded & (residual <= residual_tol)
+            stale = succeeded & ~ok
             codes = (jax.vmap(code) if batched else code)(stale, result.result)
             return eqx.tree_at(
-                lambda r: (r.w, r.success, r.result, r.residual),
+                lambda r: (r.value, r.result, r.residual),
                 result,
-                (nan_tangent_unless(result.w, ok), ok, codes, residual),
+                (nan_tangent_unless(result.value, ok), codes, residual),
             )
 
         if self.fingerprint is None:
@@ -172,8 +173,8 @@ class FreshMap:
         return _CHECKERS[self.fingerprint]
 
     def verify(self, result: TrackResult, anchors, residual_tol: float) -> TrackResult:
-        """`result` with its `residual` evaluated by this trace, `success` only where that
-        residual is within `residual_tol` (else the code `stale_map`), and NaN derivatives
-        of `w` wherever the path did not succeed."""
+        """`result` with its `residual` evaluated by this trace, `successful` only where
+        that residual is within `residual_tol` (else the code `stale_map`), and NaN
+        derivatives of `value` wherever the path did not succeed."""
         dynamic = stop_gradient_arrays(self.dynamic)
         return self._checker()(result, anchors, dynamic, residual_tol)

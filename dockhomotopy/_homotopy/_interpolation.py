@@ -1,29 +1,46 @@
-"""Cubic Hermite interpolation along the curve, in arc length: the predictor, and the end
-game's estimate of where alpha = 1."""
+"""Points on the curve, and cubic Hermite interpolation between two of them in arc length:
+the predictor, and the end game's estimate of where alpha = 1."""
 
 from __future__ import annotations
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
+
+
+class CurvePoint(eqx.Module):
+    """A point of the tracked curve.
+
+    **Attributes:**
+
+    - `s`: `Float[Array, ""]` its arc length from the start.
+    - `y`: `Float[Array, "n+1"]` the point `(alpha, w)`.
+    - `tangent`: `Float[Array, "n+1"]` the unit tangent y'(s) there.
+    """
+
+    s: Float[Array, ""]
+    y: Float[Array, " n1"]
+    tangent: Float[Array, " n1"]
+
+
+def select(pred: Bool[Array, ""], new, old):
+    """`new` where `pred`, else `old`: one `jnp.where` per leaf of two equal pytrees."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), new, old)
 
 
 def hermite(
-    s0: Float[Array, ""],
-    y0: Float[Array, " n1"],
-    yp0: Float[Array, " n1"],
-    s1: Float[Array, ""],
-    y1: Float[Array, " n1"],
-    yp1: Float[Array, " n1"],
-    s: Float[Array, ""],
+    p0: CurvePoint, p1: CurvePoint, s: Float[Array, ""]
 ) -> tuple[Float[Array, " n1"], Float[Array, " n1"]]:
-    """The cubic through (s0, y0) and (s1, y1) with slopes yp0, yp1, and its derivative,
-    at `s` (extrapolating past s1 for the predictor).
+    """The cubic through `p0.y` and `p1.y` with slopes `p0.tangent`, `p1.tangent` in arc
+    length, and its derivative, at `s` (extrapolating past `p1.s` for the predictor).
 
     **Returns:** `(y(s), y'(s))`.
     """
-    ds = s1 - s0
+    y0, yp0, y1, yp1 = p0.y, p0.tangent, p1.y, p1.tangent
+    ds = p1.s - p0.s
     ds = jnp.where(ds == 0, 1.0, ds)
-    t = (s - s0) / ds
+    t = (s - p0.s) / ds
     t2, t3 = t * t, t * t * t
     h00 = 2 * t3 - 3 * t2 + 1
     h10 = t3 - 2 * t2 + t

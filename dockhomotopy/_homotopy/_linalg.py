@@ -1,30 +1,32 @@
-"""The dense linear algebra of one normal-flow corrector iteration.
+"""The dense linear algebra of one normal-flow corrector iteration, as solver objects.
 
 Given the n x (n+1) Jacobian A of the homotopy map and its value r, one factorisation
 gives both the unit tangent t (A t = 0, oriented along a reference direction) and the
-minimum-norm (Moore-Penrose) Newton step A^+ r.
+minimum-norm (Moore-Penrose) Newton step A^+ r; the end game also needs the Newton step of
+a square system.
 
-Three methods. "gauss" and "lu" both eliminate the square augmented matrix [A; t_ref^T]
-with partial pivoting: "gauss" by Gauss-Jordan elimination written out in jax.numpy
-(unrolled, so for small systems), "lu" with LAPACK's getrf/getrs. "qr" is HOMPACK's: a QR
-of A^T. All give the same exact quantities: the tangent solves [A; t_ref^T] x = e_{n+1},
-and the min-norm step is any solution of A dz = r with its component along the null vector
-t removed. "auto" (the default) takes "gauss" up to `GAUSS_MAX_SIZE` unknowns and "lu"
-above.
-
-Measured on this project's 2-core CPU for Example 1 (n = 9) under vmap (64 lanes): "gauss"
-about 0.42 us per lane (its earlier form, elimination below the pivots plus LAPACK's
-triangular solve, 1.0 us), "lu" about 1.2 us, "qr" about 2.5 us. "gauss" makes no LAPACK
-call, which matters with several host devices: there, jaxlib's batched LAPACK kernels wait
-on the thread pool that runs the devices' programs, and two devices on two cores deadlock.
+Three solvers. `GaussJordan` and `LU` both eliminate the square augmented matrix
+[A; t_ref^T] with partial pivoting: `GaussJordan` by Gauss-Jordan elimination written out in
+jax.numpy (unrolled, so for small systems, and without any LAPACK call), `LU` with LAPACK's
+getrf/getrs. `QR` is HOMPACK's: a QR of A^T. All give the same exact quantities: the tangent
+solves [A; t_ref^T] x = e_{n+1}, and the min-norm step is any solution of A dz = r with its
+component along the null vector t removed. `AutoLinearSolver` (the default) takes
+`GaussJordan` up to `GAUSS_MAX_SIZE` unknowns and `LU` above. The square Newton steps of
+`LU` and `QR` are lineax's `LU` and `QR` solves; the augmented systems need the pivots and
+the sign of the determinant, which lineax's solvers do not return.
 """
 
 from __future__ import annotations
 
+import abc
+
 import equinox as eqx
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+import lineax as lx
 from jaxtyping import Array, Float
+
+from ._deprecated import warn_once
 
 
 class NewtonTangent(eqx.Module):
@@ -107,28 +109,17 @@ def _gauss_jordan(m, b):
     return x, pivots, _parity(chosen)
 
 
-# Largest system "auto" eliminates with `gauss_solve` (unrolled: compile time grows with it).
+# Largest system `AutoLinearSolver` eliminates with `GaussJordan` by default (unrolled:
+# compile time grows with it).
 GAUSS_MAX_SIZE = 24
 
-METHODS = ("auto", "gauss", "lu", "qr")
 
-# The methods that eliminate a square system: `(x, pivots, parity)`, pivots column by column.
-_ELIMINATION = {"gauss": _gauss_jordan, "lu": _lu}
-
-
-def resolve(method: str, size: int) -> str:
-    """The concrete method for a square system of `size` unknowns."""
-    if method == "auto":
-        return "gauss" if size <= GAUSS_MAX_SIZE else "lu"
-    return method
-
-
-def _newton_tangent_elimination(jac, r, t_ref, solve):
+def _newton_tangent_elimination(jac, r, t_ref, eliminate):
     n = jac.shape[0]
     m = jnp.concatenate([jac, t_ref[None, :]], axis=0)
     rhs = jnp.zeros((n + 1, 2), jac.dtype)
     rhs = rhs.at[:n, 0].set(r).at[n, 1].set(1.0)
-    x, pivots, parity = solve(m, rhs)
+    x, pivots, parity = eliminate(m, rhs)
     # Partial pivoting eliminates the alpha column first, from every row. Its pivot is as
     # large as the point's scale (the column is F(w) - (w - a)) and says nothing of rank
     # unless it is 0; the pivots after it are those of the rest of the matrix with alpha
@@ -169,36 +160,166 @@ def _newton_tangent_qr(jac, r, t_ref):
     return NewtonTangent(step, t, rcond, orientation)
 
 
-def newton_and_tangent(
-    jac: Float[Array, "n n1"], r: Float[Array, " n"], t_ref: Float[Array, " n1"], method: str
-) -> NewtonTangent:
-    """Min-norm Newton step A^+ r and unit tangent of A, oriented so that t . t_ref > 0.
+def _square_lineax(jac, r, solver):
+    # A square Newton step by a lineax solve; non-finite where jac is singular, as before.
+    operator = lx.MatrixLinearOperator(jac)
+    return lx.linear_solve(operator, r, solver, throw=False).value
+
+
+class AbstractLinearSolver(eqx.Module):
+    """How a corrector iteration solves its linear systems.
+
+    A subclass gives `newton_and_tangent` (the n x (n+1) system of the normal flow) and
+    `newton_step` (the square system of the end game at alpha = 1), and says whether it
+    calls LAPACK (`uses_lapack`): `track_batch` over several CPU devices allows only
+    solvers that do not.
+    """
+
+    @abc.abstractmethod
+    def newton_and_tangent(
+        self, jac: Float[Array, "n n1"], r: Float[Array, " n"], t_ref: Float[Array, " n1"]
+    ) -> NewtonTangent:
+        """Min-norm Newton step A^+ r and unit tangent of A = `jac`, oriented so that
+        t . t_ref > 0.
+
+        **Arguments:**
+
+        - `jac`: the n x (n+1) Jacobian A.
+        - `r`: the residual where A was evaluated.
+        - `t_ref`: the reference direction (the previous unit tangent).
+
+        **Returns:** a `NewtonTangent` with `step` (n+1), `tangent` (n+1), `rcond`, and
+        `orientation`, the sign of det [A; tangent^T].
+        """
+
+    @abc.abstractmethod
+    def newton_step(
+        self, jac: Float[Array, "n n"], r: Float[Array, " n"]
+    ) -> tuple[Float[Array, " n"], Float[Array, ""]]:
+        """The Newton step `jac^-1 r` of a square system. **Returns:** `(step, rcond)`;
+        `rcond` may be NaN where the solver does not estimate it."""
+
+    @abc.abstractmethod
+    def uses_lapack(self, size: int) -> bool:
+        """Whether a system with `size` columns is solved by LAPACK calls."""
+
+    def resolve(self, size: int) -> AbstractLinearSolver:
+        """The concrete solver for systems with `size` columns (itself, unless automatic)."""
+        del size
+        return self
+
+
+class GaussJordan(AbstractLinearSolver):
+    """Gauss-Jordan elimination with partial pivoting, written out in jax.numpy and unrolled
+    (see `gauss_solve`): for small systems, and the only solver without a LAPACK call."""
+
+    def newton_and_tangent(self, jac, r, t_ref):
+        return _newton_tangent_elimination(jac, r, t_ref, _gauss_jordan)
+
+    def newton_step(self, jac, r):
+        x, pivots, _ = _gauss_jordan(jac, r[:, None])
+        return x[:, 0], _pivot_ratio(pivots)
+
+    def uses_lapack(self, size):
+        return False
+
+
+class LU(AbstractLinearSolver):
+    """LU with partial pivoting by LAPACK (getrf/getrs): the augmented system by
+    `jax.scipy.linalg`, the end game's square system by `lineax.LU`."""
+
+    def newton_and_tangent(self, jac, r, t_ref):
+        return _newton_tangent_elimination(jac, r, t_ref, _lu)
+
+    def newton_step(self, jac, r):
+        return _square_lineax(jac, r, lx.LU()), jnp.asarray(jnp.nan, jac.dtype)
+
+    def uses_lapack(self, size):
+        return True
+
+
+class QR(AbstractLinearSolver):
+    """HOMPACK's method: a QR of the transposed Jacobian, its columns scaled by powers of
+    two; the end game's square system by `lineax.QR`."""
+
+    def newton_and_tangent(self, jac, r, t_ref):
+        return _newton_tangent_qr(jac, r, t_ref)
+
+    def newton_step(self, jac, r):
+        return _square_lineax(jac, r, lx.QR()), jnp.asarray(jnp.nan, jac.dtype)
+
+    def uses_lapack(self, size):
+        return True
+
+
+class AutoLinearSolver(AbstractLinearSolver):
+    """`GaussJordan` for systems of up to `gauss_max_size` columns, `LU` above.
 
     **Arguments:**
 
-    - `jac`: the n x (n+1) Jacobian A.
-    - `r`: the residual at the point where A was evaluated.
-    - `t_ref`: the reference direction (the previous unit tangent).
-    - `method`: one of `METHODS`.
-
-    **Returns:** a `NewtonTangent` with `step` (n+1), `tangent` (n+1) and `rcond`, a cheap
-    estimate of how far the factorised matrix is from singular, which does not change with
-    the units of alpha (so with the size of the anchor: `w - 1` from 1e10 (1, 1) had a
-    ratio of 1e-20 when the alpha pivot counted). It does change with the relative size of
-    the equations and of the unknowns: scale them (with "qr", only of the equations).
+    - `gauss_max_size`: the largest system eliminated by `GaussJordan` (default
+        `GAUSS_MAX_SIZE`; its unrolled elimination compiles in time growing with the size).
     """
-    method = resolve(method, jac.shape[1])
-    if method in _ELIMINATION:
-        return _newton_tangent_elimination(jac, r, t_ref, _ELIMINATION[method])
-    return _newton_tangent_qr(jac, r, t_ref)
+
+    gauss_max_size: int = eqx.field(static=True, default=GAUSS_MAX_SIZE)
+
+    def resolve(self, size):
+        return GaussJordan() if size <= self.gauss_max_size else LU()
+
+    def newton_and_tangent(self, jac, r, t_ref):
+        return self.resolve(jac.shape[1]).newton_and_tangent(jac, r, t_ref)
+
+    def newton_step(self, jac, r):
+        return self.resolve(jac.shape[0]).newton_step(jac, r)
+
+    def uses_lapack(self, size):
+        return self.resolve(size).uses_lapack(size)
 
 
-def square_solve(jac: Float[Array, "n n"], r: Float[Array, " n"], method: str):
-    """Newton step of a square system. **Returns:** `(step, rcond)`."""
-    method = resolve(method, jac.shape[0])
-    if method in _ELIMINATION:
-        x, pivots, _ = _ELIMINATION[method](jac, r[:, None])
-        return x[:, 0], _pivot_ratio(pivots)
-    q, rr = jnp.linalg.qr(jac)
-    step = jsl.solve_triangular(rr, q.T @ r, lower=False)
-    return step, _pivot_ratio(jnp.diagonal(rr))
+# The strings `NormalFlow(linear_solver=...)` took before the solvers were objects.
+METHODS = {"auto": AutoLinearSolver, "gauss": GaussJordan, "lu": LU, "qr": QR}
+
+
+def as_linear_solver(solver) -> AbstractLinearSolver:
+    """`solver` as an `AbstractLinearSolver`; the old strings of `METHODS` still work, with
+    a deprecation warning. Anything else is a one-line `ValueError`."""
+    if isinstance(solver, AbstractLinearSolver):
+        return solver
+    if isinstance(solver, str) and solver in METHODS:
+        new = METHODS[solver]
+        warn_once(
+            "linear_solver=str",
+            f"NormalFlow(linear_solver={solver!r}) is deprecated: pass "
+            f"linear_solver=dh.{new.__name__}() (strings map to AutoLinearSolver, GaussJordan, "
+            "LU and QR).",
+            stacklevel=4,
+        )
+        return new()
+    raise ValueError(
+        "NormalFlow: `linear_solver` must be an AbstractLinearSolver (AutoLinearSolver(), "
+        f"GaussJordan(), LU() or QR()), got {solver!r}"
+    )
+
+
+def newton_and_tangent(
+    jac: Float[Array, "n n1"], r: Float[Array, " n"], t_ref: Float[Array, " n1"], solver
+) -> NewtonTangent:
+    """`solver.newton_and_tangent(jac, r, t_ref)` (see `AbstractLinearSolver`); `solver` may
+    also be one of the strings of `METHODS`."""
+    return _quiet(solver).newton_and_tangent(jac, r, t_ref)
+
+
+def square_solve(jac: Float[Array, "n n"], r: Float[Array, " n"], solver):
+    """`solver.newton_step(jac, r)`: the Newton step of a square system. **Returns:**
+    `(step, rcond)`."""
+    return _quiet(solver).newton_step(jac, r)
+
+
+def _quiet(solver) -> AbstractLinearSolver:
+    # The module functions take the strings without a warning: they are internal.
+    return METHODS[solver]() if isinstance(solver, str) else solver
+
+
+def resolve(solver, size: int) -> AbstractLinearSolver:
+    """The concrete solver for a system of `size` columns."""
+    return _quiet(solver).resolve(size)

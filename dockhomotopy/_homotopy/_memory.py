@@ -40,8 +40,9 @@ def lane_bytes(n: int, record: int = 0) -> int:
 
 
 def result_bytes(n: int, record: int = 0) -> int:
-    """The memory per lane of a `TrackResult` (and its anchor)."""
-    return 8 * (2 * n + 12) + 8 * record * (n + 2)
+    """The memory per lane of a `TrackResult` (and its anchor), its final tracker state
+    (three curve points and the corrector, about 9 (n + 1) + 20 numbers) included."""
+    return 8 * (2 * n + 12) + 8 * (9 * (n + 1) + 20) + 8 * record * (n + 2)
 
 
 def _size(num_bytes: float) -> str:

@@ -11,24 +11,51 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from ._deprecated import warn_once
 from ._fresh import FreshMap
-from ._implicit import implicit_root, nan_tangent_unless, stop_gradient_arrays
+from ._iterate import PER_CALL_OPTIONS, AbstractTracker, run
 from ._maps import AbstractHomotopy, FixedPointHomotopy
 from ._normal_flow import NormalFlow
-from ._results import TrackResult
+from ._results import RESULTS, TrackResult
 
 
-def as_solver(options: NormalFlow | dict | None) -> NormalFlow:
-    """`options` as a `NormalFlow`: None gives the defaults, a dict its fields."""
-    if options is None:
-        return NormalFlow()
-    if isinstance(options, NormalFlow):
-        return options
-    if isinstance(options, dict):
-        return NormalFlow(**options)
-    raise TypeError(
-        f"`options` must be a NormalFlow, a dict of its fields, or None; got {type(options)}"
+def as_solver(solver: AbstractTracker | None, options: dict | AbstractTracker | None = None):
+    """The tracker of a call: `solver` (default `NormalFlow()`) with the per-call
+    settings `options` (see `AbstractTracker.with_options`).
+
+    The old spelling, a tracker or a dict of `NormalFlow`'s fields passed as `options`,
+    still works, with one `DeprecationWarning` naming `solver=`.
+    """
+    old = isinstance(options, AbstractTracker) or (
+        isinstance(options, dict) and not set(options) <= set(PER_CALL_OPTIONS)
     )
+    if old:
+        if solver is not None:
+            raise ValueError(
+                "pass the tracker once, as `solver=`; `options` takes the per-call settings "
+                f"{PER_CALL_OPTIONS}"
+            )
+        warn_once(
+            "options=solver",
+            "passing the tracker (or a dict of NormalFlow's fields) as `options=` is "
+            "deprecated: pass `solver=NormalFlow(...)`; `options=` now takes the per-call "
+            f"settings {PER_CALL_OPTIONS}.",
+            stacklevel=4,
+        )
+        solver = options if isinstance(options, AbstractTracker) else NormalFlow(**options)
+        options = None
+    elif options is not None and not isinstance(options, dict):
+        raise TypeError(
+            f"`options` must be a dict of per-call settings {PER_CALL_OPTIONS} or None; got "
+            f"{type(options)}"
+        )
+    if solver is None:
+        solver = NormalFlow()
+    if not isinstance(solver, AbstractTracker):
+        raise TypeError(
+            f"`solver` must be an AbstractTracker such as NormalFlow(...), got {type(solver)}"
+        )
+    return solver.with_options(options)
 
 
 def as_homotopy(fn, homotopy: AbstractHomotopy | None) -> AbstractHomotopy:
@@ -132,45 +159,38 @@ def _check_map(homotopy: AbstractHomotopy, n: int, args: Any):
             )
 
 
-def prepare(fn, anchors, args, options, homotopy, ndim: int, name: str):
-    """The checks `track` and `track_batch` share, made outside jit.
+def prepare(fn, anchors, args, solver, homotopy, ndim: int, name: str):
+    """The checks `track` and `track_batch` share, made outside jit; `solver` is resolved
+    already (`as_solver`).
 
-    **Returns:** `(solver, homotopy, anchors)`, the anchors as float64 of rank `ndim`.
+    **Returns:** `(homotopy, anchors)`, the anchors as float64 of rank `ndim`.
     """
-    solver = as_solver(options)
     hom = as_homotopy(fn, homotopy)
     anchors = as_anchors(anchors, ndim, name)
     check_map(hom, anchors if ndim == 1 else anchors[0], args)
-    return solver, hom, anchors
+    return hom, anchors
 
 
-def run_one(solver: NormalFlow, homotopy: AbstractHomotopy, a: Array, args: Any) -> TrackResult:
-    """init / step / terminate / postprocess for one anchor (traceable; vmaps)."""
-    hom = stop_gradient_arrays(homotopy)
-    args_nd = stop_gradient_arrays(args)
-    state = solver.init(hom, a, args_nd)
-    state = jax.lax.while_loop(
-        lambda st: ~solver.terminate(st), lambda st: solver.step(hom, a, args_nd, st), state
-    )
-    result = solver.postprocess(hom, a, args_nd, state)
-    return with_implicit_derivative(result, homotopy, a, args)
+_run_jit = eqx.filter_jit(run)
 
 
-def with_implicit_derivative(result: TrackResult, homotopy, a, args) -> TrackResult:
-    w = implicit_root(jax.lax.stop_gradient(result.w), a, args, homotopy=homotopy)
-    return eqx.tree_at(lambda r: r.w, result, nan_tangent_unless(w, result.success))
-
-
-_run_one_jit = eqx.filter_jit(run_one)
+def _raise_unless_successful(result: TrackResult) -> TrackResult:
+    # As optimistix's `throw=True`: an error (at run time, also under jit) with the code's
+    # message wherever the path did not succeed.
+    failed = result.result != RESULTS.successful
+    value = result.result.error_if(result.value, failed)
+    return eqx.tree_at(lambda r: r.value, result, value)
 
 
 def track(
     fn: Callable[[Float[Array, " n"], PyTree], Float[Array, " n"]] | None,
     a: Float[ArrayLike, " n"],
     args: PyTree = None,
+    solver: AbstractTracker | None = None,
+    options: dict | None = None,
     *,
-    options: NormalFlow | dict | None = None,
     homotopy: AbstractHomotopy | None = None,
+    throw: bool = False,
     fresh: bool = True,
 ) -> TrackResult:
     """Solves F(w) = 0 by tracking the zero curve of the homotopy map from (0, a) to alpha = 1.
@@ -180,49 +200,58 @@ def track(
     for almost every anchor `a` (or runs off to infinity).
 
     Works under `jax.jit` and `jax.vmap`; one compilation serves every anchor and every value
-    of `args` with the same shapes. The answer `w` can be differentiated with respect to
+    of `args` with the same shapes. The answer `value` can be differentiated with respect to
     `args` (implicit function theorem at the root); where the path did not succeed, the
     derivative is NaN.
 
-    **Verified** (`success`, `RESULTS.successful`) means: the path reached alpha = 1 and the
-    map, as your code evaluates it now, is within `residual_tol` at `w`. The map is traced
+    **Verified** (`RESULTS.successful`) means: the path reached alpha = 1 and the map, as
+    your code evaluates it now, is within `residual_tol` at `value`. The map is traced
     afresh at every call, outside the cached compiled tracker, and `residual` is that
     trace's ||F(w)||. A value the map reads from Python (a global, a variable it closes
     over) is a constant of a compiled program; when it has changed, the map traces
     differently and gets a program of its own. A map whose answer changes while it runs
     (or that is not deterministic) can still disagree with its own check: such a path is
     `RESULTS.stale_map`, never a success. Values that change belong in `args`: they never
-    cost a compilation. (The fresh trace costs one run of the map's Python per call, about
-    20 ms for the paper's Example 1.)
+    cost a compilation. The fresh trace runs the map's Python once per call.
 
     **Arguments:**
 
     - `fn`: `fn(w, args) -> F(w)`, `Float[Array, "n"] -> Float[Array, "n"]`, in float64.
     - `a`: `Float[Array, "n"]` the anchor, the start of the curve at alpha = 0.
     - `args`: any pytree passed through to `fn`.
-    - `options`: a `NormalFlow` (or a dict of its fields) holding the tracking options.
+    - `solver`: the tracker, an `AbstractTracker`; default `NormalFlow()`.
+    - `options`: per-call settings, a dict with any of "max_steps" and "record" (they
+        replace the solver's fields of those names for this call). Passing the tracker
+        itself (or a dict of its fields) here, as before, is deprecated.
     - `homotopy`: another map to track instead, e.g. `CustomHomotopy(rho)` with
         `rho(alpha, w, args)`; then `fn` may be None.
+    - `throw`: raise an error (also at run time under `jit`, as optimistix's `throw=True`
+        does) with the code's message when the path did not succeed. The default, False,
+        returns every outcome as a code instead: from a random anchor a path that runs off
+        to infinity is a result to count, not an error (optimistix defaults to True).
     - `fresh`: trace the map afresh at this call and verify with that trace (the
-        default; see above). False skips both, saving about 20 ms a call on Example 1
-        (a 1024-anchor batch: about 72 against 50 ms on one core): then a map that reads
-        Python values which changed since it was compiled is tracked, and verified, as
-        it was then. Safe when everything that changes comes in `args`.
+        default; see above). False skips both, and the cost of one trace: then a map that
+        reads Python values which changed since it was compiled is tracked, and verified,
+        as it was then. Safe when everything that changes comes in `args`.
 
     **Returns:**
 
-    A `TrackResult` with `w` (n), `lam`, `success`, `result` (a `RESULTS` code), `residual`,
-    `arclength`, `num_steps`, `num_jac`, and the recorded `curve` if asked for.
+    A `TrackResult` with `value` (n), `alpha`, `result` (a `RESULTS` code), `residual`,
+    `stats` (steps, Jacobians, arc length, restarts), the tracker's final `state`, and the
+    recorded `curve` if asked for.
 
     **Raises** (outside jit only): `ValueError`/`TypeError` for an anchor that is not 1-D or
     not finite, a map whose output has the wrong shape or dtype, or nonsensical options.
-    Failures along the curve never raise: they come back as `result` codes.
+    Failures along the curve raise only with `throw=True`.
     """
-    if not isinstance(fresh, bool):
-        raise ValueError(f"`fresh` must be True or False, got {fresh!r}")
-    solver, hom, a = prepare(fn, a, args, options, homotopy, 1, "a")
-    if not fresh:
-        return _run_one_jit(solver, hom, a, args)
-    now = FreshMap(hom, a.shape[-1], args)
-    result = _run_one_jit(solver, now.pin(hom), a, args)
-    return now.verify(result, a, solver.residual_tol)
+    for flag, value in (("fresh", fresh), ("throw", throw)):
+        if not isinstance(value, bool):
+            raise ValueError(f"`{flag}` must be True or False, got {value!r}")
+    solver = as_solver(solver, options)
+    hom, a = prepare(fn, a, args, solver, homotopy, 1, "a")
+    if fresh:
+        now = FreshMap(hom, a.shape[-1], args)
+        result = now.verify(_run_jit(solver, now.pin(hom), a, args), a, solver.residual_tol)
+    else:
+        result = _run_jit(solver, hom, a, args)
+    return _raise_unless_successful(result) if throw else result

@@ -7,12 +7,15 @@ import pytest
 
 from dockhomotopy._homotopy._linalg import (
     GAUSS_MAX_SIZE,
+    LU,
+    QR,
+    AutoLinearSolver,
+    GaussJordan,
     gauss_solve,
     lu_solve,
-    newton_and_tangent,
-    resolve,
-    square_solve,
 )
+
+SOLVERS = [GaussJordan(), LU(), QR()]
 
 jax.config.update("jax_enable_x64", True)
 
@@ -63,27 +66,27 @@ def test_gauss_solve_flags_a_singular_matrix():
     assert float(rcond) < 1e-13
 
 
-@pytest.mark.parametrize("method", ["gauss", "lu", "qr"])
+@pytest.mark.parametrize("method", SOLVERS, ids=repr)
 def test_newton_and_tangent_methods_agree(method):
     jac = jax.random.normal(jax.random.PRNGKey(2), (9, 10))
     r = jax.random.normal(jax.random.PRNGKey(3), (9,))
     t_ref = jnp.ones(10) / jnp.sqrt(10.0)
-    nt = jax.vmap(lambda j, r: newton_and_tangent(j, r, t_ref, method))(jac[None], r[None])
+    nt = jax.vmap(lambda j, r: method.newton_and_tangent(j, r, t_ref))(jac[None], r[None])
     step, t = nt.step[0], nt.tangent[0]
     np.testing.assert_allclose(jac @ t, 0, atol=1e-12)
     assert abs(float(jnp.linalg.norm(t)) - 1) < 1e-13 and float(t @ t_ref) > 0
     np.testing.assert_allclose(step, jnp.linalg.pinv(jac) @ r, atol=1e-11)
-    dw, _ = square_solve(jac[:, :9], r, method)
+    dw, _ = method.newton_step(jac[:, :9], r)
     np.testing.assert_allclose(jac[:, :9] @ dw, r, atol=1e-11)
 
 
 def test_auto_picks_elimination_for_small_systems():
-    assert resolve("auto", GAUSS_MAX_SIZE) == "gauss"
-    assert resolve("auto", GAUSS_MAX_SIZE + 1) == "lu"
-    assert resolve("qr", 5) == "qr"
+    assert AutoLinearSolver().resolve(GAUSS_MAX_SIZE) == GaussJordan()
+    assert AutoLinearSolver().resolve(GAUSS_MAX_SIZE + 1) == LU()
+    assert QR().resolve(5) == QR()
 
 
-@pytest.mark.parametrize("method", ["gauss", "lu", "qr"])
+@pytest.mark.parametrize("method", SOLVERS, ids=repr)
 def test_orientation_is_the_sign_of_the_augmented_determinant(method):
     # sign(det [A; t^T]) for the tangent t returned: flipping the reference flips t and so
     # the sign, which is how the tracker tells a tangent oriented backwards.
@@ -93,10 +96,10 @@ def test_orientation_is_the_sign_of_the_augmented_determinant(method):
         r = jnp.asarray(rng.normal(size=6))
         t_ref = jnp.asarray(rng.normal(size=7))
         for ref in (t_ref, -t_ref):
-            nt = newton_and_tangent(jac, r, ref, method)
+            nt = method.newton_and_tangent(jac, r, ref)
             expected = np.sign(np.linalg.det(np.vstack([np.asarray(jac), np.asarray(nt.tangent)])))
             assert float(nt.orientation) == expected
-        flipped = newton_and_tangent(jac, r, -t_ref, method)
+        flipped = method.newton_and_tangent(jac, r, -t_ref)
         assert float(flipped.orientation) == -float(
-            newton_and_tangent(jac, r, t_ref, method).orientation
+            method.newton_and_tangent(jac, r, t_ref).orientation
         )

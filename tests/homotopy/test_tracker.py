@@ -12,18 +12,21 @@ from tests.helpers import brown
 HOMPACK = dh.NormalFlow(rtol=5e-5, atol=5e-5, answer_rtol=1e-10, answer_atol=1e-10)
 
 
-@pytest.mark.parametrize("linear_solver", ["auto", "gauss", "lu", "qr"])
+LINEAR_SOLVERS = [dh.GaussJordan(), dh.LU(), dh.QR()]
+
+
+@pytest.mark.parametrize("linear_solver", [dh.AutoLinearSolver(), *LINEAR_SOLVERS], ids=repr)
 def test_brown_5_matches_hompack90(linear_solver):
     # HOMPACK90's FIXPNF on this problem: arc length 2.676, 19 Jacobian evaluations.
     opts = dh.NormalFlow(rtol=5e-5, atol=5e-5, linear_solver=linear_solver)
-    r = dh.track(brown, jnp.zeros(5), options=opts)
-    assert bool(r.success)
+    r = dh.track(brown, jnp.zeros(5), solver=opts)
+    assert bool(r.succeeded)
     assert r.result == dh.RESULTS.successful
-    np.testing.assert_allclose(np.asarray(r.w), np.ones(5), atol=1e-10)
-    assert float(r.lam) == 1.0
+    np.testing.assert_allclose(np.asarray(r.value), np.ones(5), atol=1e-10)
+    assert float(r.alpha) == 1.0
     assert float(r.residual) <= 1e-10
-    assert abs(float(r.arclength) - 2.676) <= 0.005 * 2.676
-    assert int(r.num_jac) <= 2 * 19
+    assert abs(float(r.stats["arclength"]) - 2.676) <= 0.005 * 2.676
+    assert int(r.stats["num_jac"]) <= 2 * 19
 
 
 @pytest.mark.parametrize("chords", [0, 1, 3])
@@ -31,10 +34,10 @@ def test_end_game_with_and_without_chord_iterations(chords):
     # Newton from the interpolated point at alpha = 1 (0, the default) or after shrinking
     # the bracket on the curve first: the same verified root and arc length.
     opts = dh.NormalFlow(rtol=5e-5, atol=5e-5, endgame_chords=chords)
-    r = dh.track(brown, jnp.zeros(5), options=opts)
-    assert bool(r.success) and float(r.residual) <= 1e-10
-    np.testing.assert_allclose(np.asarray(r.w), np.ones(5), atol=1e-10)
-    assert abs(float(r.arclength) - 2.676) <= 0.005 * 2.676
+    r = dh.track(brown, jnp.zeros(5), solver=opts)
+    assert bool(r.succeeded) and float(r.residual) <= 1e-10
+    np.testing.assert_allclose(np.asarray(r.value), np.ones(5), atol=1e-10)
+    assert abs(float(r.stats["arclength"]) - 2.676) <= 0.005 * 2.676
 
 
 @pytest.mark.parametrize("n", [5, 50])
@@ -44,31 +47,33 @@ def test_estimated_convergence_saves_the_confirming_iteration(n):
     # contraction shows that the new point is already within the tolerance.
     runs = {
         test: dh.track(
-            brown, jnp.zeros(n), options=dh.NormalFlow(rtol=5e-5, atol=5e-5, corrector_test=test)
+            brown, jnp.zeros(n), solver=dh.NormalFlow(rtol=5e-5, atol=5e-5, corrector_test=test)
         )
         for test in ("step", "estimate")
     }
     for r in runs.values():
-        assert bool(r.success) and float(r.residual) <= 1e-10
-        np.testing.assert_allclose(np.asarray(r.w), np.ones(n), atol=1e-9)
+        assert bool(r.succeeded) and float(r.residual) <= 1e-10
+        np.testing.assert_allclose(np.asarray(r.value), np.ones(n), atol=1e-9)
     step, estimate = runs["step"], runs["estimate"]
     # The orientation check may reject one more step of the estimate's slightly different
     # points (Brown n = 50 turns sharply near its start).
-    assert abs(int(estimate.num_steps) - int(step.num_steps)) <= 1
-    assert abs(float(estimate.arclength) - float(step.arclength)) <= 1e-4 * float(step.arclength)
+    assert abs(int(estimate.stats["num_steps"]) - int(step.stats["num_steps"])) <= 1
+    assert abs(float(estimate.stats["arclength"]) - float(step.stats["arclength"])) <= 1e-4 * float(
+        step.stats["arclength"]
+    )
     if n == 5:
-        assert int(estimate.num_jac) < int(step.num_jac)
+        assert int(estimate.stats["num_jac"]) < int(step.stats["num_jac"])
     else:
         # On Brown n = 50 the orientation check rejects one step of the estimate's points at
         # the sharp turn near the start: two Jacobians more, not fewer.
-        assert int(estimate.num_jac) <= int(step.num_jac) + 2
+        assert int(estimate.stats["num_jac"]) <= int(step.stats["num_jac"]) + 2
 
 
 def test_brown_50_within_twice_hompack90():
-    r = dh.track(brown, jnp.zeros(50), options=HOMPACK)
-    assert bool(r.success)
-    np.testing.assert_allclose(np.asarray(r.w), np.ones(50), atol=1e-9)
-    assert int(r.num_jac) <= 2 * 45
+    r = dh.track(brown, jnp.zeros(50), solver=HOMPACK)
+    assert bool(r.succeeded)
+    np.testing.assert_allclose(np.asarray(r.value), np.ones(50), atol=1e-9)
+    assert int(r.stats["num_jac"]) <= 2 * 45
 
 
 # Brown's function, n = 10: anchor 3410 of 32768 drawn from U[-0.5, 0.5]^10 with PRNGKey(0).
@@ -83,9 +88,9 @@ BROWN10_LANDED_ON_LAST_STEP = [
 
 def test_a_landing_whose_fresh_residual_passes_is_a_success():
     r = dh.track(brown, jnp.asarray(BROWN10_LANDED_ON_LAST_STEP))
-    assert r.result == dh.RESULTS.successful and bool(r.success)
+    assert r.result == dh.RESULTS.successful and bool(r.succeeded)
     assert float(r.residual) <= 1e-10
-    np.testing.assert_allclose(np.asarray(r.w), np.ones(10), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(r.value), np.ones(10), atol=1e-12)
 
 
 def test_a_failed_landing_is_tried_again():
@@ -93,17 +98,17 @@ def test_a_failed_landing_is_tried_again():
     # the second try, with chord iterations on the curve first, lands. In a batch the
     # failed lanes are landed again on their own: the same result, lane by lane.
     opts = dh.NormalFlow(endgame_iters=1)
-    single = dh.track(brown, jnp.zeros(5), options=opts)
+    single = dh.track(brown, jnp.zeros(5), solver=opts)
     assert single.result == dh.RESULTS.successful and float(single.residual) <= 1e-10
-    np.testing.assert_allclose(np.asarray(single.w), np.ones(5), atol=1e-10)
+    np.testing.assert_allclose(np.asarray(single.value), np.ones(5), atol=1e-10)
     anchors = jax.random.uniform(jax.random.PRNGKey(1), (20, 5), minval=-1, maxval=1)
     anchors = anchors.at[0].set(0.0)
-    batch = dh.track_batch(brown, anchors, options=opts, width=8)
+    batch = dh.track_batch(brown, anchors, solver=opts, width=8)
     assert batch.counts()["successful"] == 20
     for i in (0, 7, 19):
-        one = single if i == 0 else dh.track(brown, anchors[i], options=opts)
-        np.testing.assert_allclose(np.asarray(batch.w[i]), np.asarray(one.w), atol=1e-12)
-        assert int(batch.num_jac[i]) == int(one.num_jac)
+        one = single if i == 0 else dh.track(brown, anchors[i], solver=opts)
+        np.testing.assert_allclose(np.asarray(batch.value[i]), np.asarray(one.value), atol=1e-12)
+        assert int(batch.stats["num_jac"][i]) == int(one.stats["num_jac"])
 
 
 def cubic(x, args):
@@ -112,9 +117,9 @@ def cubic(x, args):
 
 
 def test_tracks_through_turning_points():
-    r = dh.track(cubic, jnp.zeros(1), options=dh.NormalFlow(record=100))
-    assert bool(r.success)
-    assert abs(float(cubic(r.w, None)[0])) <= 1e-12
+    r = dh.track(cubic, jnp.zeros(1), solver=dh.NormalFlow(record=100))
+    assert bool(r.succeeded)
+    assert abs(float(cubic(r.value, None)[0])) <= 1e-12
     count = int(r.curve.count)
     alpha = np.asarray(r.curve.alpha[:count])
     # Before the final landing, alpha rises and falls again: the curve turned back.
@@ -124,11 +129,11 @@ def test_tracks_through_turning_points():
     assert falls.size >= 1
     assert inside[falls[0]] < 1.0
     assert alpha[-1] == 1.0
-    np.testing.assert_allclose(np.asarray(r.curve.s[count - 1]), float(r.arclength))
+    np.testing.assert_allclose(np.asarray(r.curve.s[count - 1]), float(r.stats["arclength"]))
 
 
 def test_curve_record_lies_on_the_zero_curve():
-    r = dh.track(cubic, jnp.zeros(1), options=dh.NormalFlow(record=100))
+    r = dh.track(cubic, jnp.zeros(1), solver=dh.NormalFlow(record=100))
     count = int(r.curve.count)
     hom = dh.FixedPointHomotopy(cubic)
     a = jnp.zeros(1)
@@ -151,23 +156,23 @@ def test_diverged_and_nonfinite_codes():
     assert dh.track(flip, jnp.zeros(1)).result == dh.RESULTS.diverged
     r = dh.track(nan_beyond, jnp.zeros(1))
     assert r.result == dh.RESULTS.nonfinite
-    assert not bool(r.success)
+    assert not bool(r.succeeded)
     r = dh.track(lambda w, args: jnp.log(-1.0 - w**2), jnp.zeros(1))
     assert r.result == dh.RESULTS.nonfinite
 
 
-@pytest.mark.parametrize("linear_solver", ["gauss", "lu", "qr"])
+@pytest.mark.parametrize("linear_solver", LINEAR_SOLVERS, ids=repr)
 def test_rank_test_does_not_depend_on_the_scale_of_the_point(linear_solver):
     # The alpha column of the Jacobian, F(w) - (w - a), is as large as the anchor: from
     # 1e10 (1, 1) the pivot ratio was 1e-20 and the path ended `singular_jacobian` at step 0.
     opts = dh.NormalFlow(linear_solver=linear_solver)
-    r = dh.track(lambda w, args: w - 1.0, 1e10 * jnp.ones(2), options=opts)
+    r = dh.track(lambda w, args: w - 1.0, 1e10 * jnp.ones(2), solver=opts)
     assert r.result == dh.RESULTS.successful
-    np.testing.assert_allclose(np.asarray(r.w), [1.0, 1.0], atol=1e-10)
+    np.testing.assert_allclose(np.asarray(r.value), [1.0, 1.0], atol=1e-10)
     # exp(w) - 2 from anchors where exp(a) reaches 1e17: 39 of these 64 lanes ended
     # `singular_jacobian` at step 0 (12 with "qr"). Every one is a regular root now.
     anchors = jax.random.uniform(jax.random.PRNGKey(0), (64, 3), minval=-40, maxval=40)
-    batch = dh.track_batch(lambda w, args: jnp.exp(w) - 2.0, anchors, options=opts)
+    batch = dh.track_batch(lambda w, args: jnp.exp(w) - 2.0, anchors, solver=opts)
     assert batch.counts()["singular_jacobian"] == 0
     assert batch.counts()["successful"] == 64
 
@@ -178,10 +183,10 @@ def test_a_jacobian_without_full_rank_is_still_singular(scale):
     rho = dh.CustomHomotopy(
         lambda alpha, w, args: scale * jnp.stack([w[0] + w[1] - alpha, 2 * (w[0] + w[1] - alpha)])
     )
-    for method in ("gauss", "lu", "qr"):
+    for method in LINEAR_SOLVERS:
         opts = dh.NormalFlow(linear_solver=method)
-        r = dh.track(None, jnp.zeros(2), homotopy=rho, options=opts)
-        assert r.result == dh.RESULTS.singular_jacobian and int(r.num_steps) == 0
+        r = dh.track(None, jnp.zeros(2), homotopy=rho, solver=opts)
+        assert r.result == dh.RESULTS.singular_jacobian and int(r.stats["num_steps"]) == 0
 
 
 def test_bad_lanes_do_not_stop_the_batch():
@@ -194,8 +199,8 @@ def test_bad_lanes_do_not_stop_the_batch():
     r = dh.track_batch(mixed, anchors, width=2, chunk=3)
     assert list(r.result_names()) == ["successful", "diverged", "nonfinite", "successful"]
     assert bool((r.result == dh.RESULTS.diverged)[1])
-    np.testing.assert_array_equal(np.asarray(r.success), [True, False, False, True])
-    np.testing.assert_allclose(np.asarray(r.w[0]), [2.0, 2.0], atol=1e-12)
+    np.testing.assert_array_equal(np.asarray(r.succeeded), [True, False, False, True])
+    np.testing.assert_allclose(np.asarray(r.value[0]), [2.0, 2.0], atol=1e-12)
     counts = r.counts()
     assert counts["successful"] == 2 and counts["diverged"] == 1 and counts["nonfinite"] == 1
 
@@ -204,9 +209,9 @@ def test_lost_curve_and_restarts():
     # A user map whose curve from (0, 0) peaks at alpha = 1/2 and returns through alpha = 0.
     rho = dh.CustomHomotopy(lambda alpha, w, args: alpha - 0.5 * w * (2 - w))
     r = dh.track(None, jnp.zeros(1), homotopy=rho)
-    assert r.result == dh.RESULTS.lost and int(r.restarts) == 0
-    r = dh.track(None, jnp.zeros(1), homotopy=rho, options=dh.NormalFlow(restarts=2))
-    assert r.result == dh.RESULTS.lost and int(r.restarts) == 2
+    assert r.result == dh.RESULTS.lost and int(r.stats["restarts"]) == 0
+    r = dh.track(None, jnp.zeros(1), homotopy=rho, solver=dh.NormalFlow(restarts=2))
+    assert r.result == dh.RESULTS.lost and int(r.stats["restarts"]) == 2
 
 
 def test_custom_homotopy_tracks_the_same_curve():
@@ -216,44 +221,48 @@ def test_custom_homotopy_tracks_the_same_curve():
         return alpha * brown(w) + (1 - alpha) * (w - a)
 
     a = jnp.linspace(-0.5, 0.5, 5)
-    mine = dh.track(None, a, a, homotopy=dh.CustomHomotopy(rho), options=HOMPACK)
-    builtin = dh.track(brown, a, options=HOMPACK)
-    assert bool(mine.success) and bool(builtin.success)
-    assert float(jnp.linalg.norm(brown(mine.w))) <= 1e-10
-    np.testing.assert_allclose(np.asarray(mine.w), np.asarray(builtin.w), atol=1e-12)
-    assert int(mine.num_steps) == int(builtin.num_steps)
-    np.testing.assert_allclose(float(mine.arclength), float(builtin.arclength), rtol=1e-9)
+    mine = dh.track(None, a, a, homotopy=dh.CustomHomotopy(rho), solver=HOMPACK)
+    builtin = dh.track(brown, a, solver=HOMPACK)
+    assert bool(mine.succeeded) and bool(builtin.succeeded)
+    assert float(jnp.linalg.norm(brown(mine.value))) <= 1e-10
+    np.testing.assert_allclose(np.asarray(mine.value), np.asarray(builtin.value), atol=1e-12)
+    assert int(mine.stats["num_steps"]) == int(builtin.stats["num_steps"])
+    np.testing.assert_allclose(
+        float(mine.stats["arclength"]), float(builtin.stats["arclength"]), rtol=1e-9
+    )
 
 
 @pytest.fixture(scope="module")
 def brown_batch():
     anchors = jax.random.uniform(jax.random.PRNGKey(0), (12, 5), minval=-1.0, maxval=1.0)
-    return anchors, dh.track_batch(brown, anchors, options=HOMPACK, width=5, chunk=2)
+    return anchors, dh.track_batch(brown, anchors, solver=HOMPACK, width=5, chunk=2)
 
 
 def test_batch_matches_single_lane_by_lane(brown_batch):
     anchors, batch = brown_batch
     for i in (0, 5, 11):
-        single = dh.track(brown, anchors[i], options=HOMPACK)
-        assert bool(single.success) == bool(batch.success[i])
-        np.testing.assert_allclose(np.asarray(single.w), np.asarray(batch.w[i]), atol=1e-12)
-        assert int(single.num_jac) == int(batch.num_jac[i])
-        assert int(single.num_steps) == int(batch.num_steps[i])
-        np.testing.assert_allclose(float(single.arclength), float(batch.arclength[i]), rtol=1e-12)
+        single = dh.track(brown, anchors[i], solver=HOMPACK)
+        assert bool(single.succeeded) == bool(batch.succeeded[i])
+        np.testing.assert_allclose(np.asarray(single.value), np.asarray(batch.value[i]), atol=1e-12)
+        assert int(single.stats["num_jac"]) == int(batch.stats["num_jac"][i])
+        assert int(single.stats["num_steps"]) == int(batch.stats["num_steps"][i])
+        np.testing.assert_allclose(
+            float(single.stats["arclength"]), float(batch.stats["arclength"][i]), rtol=1e-12
+        )
 
 
 def test_batch_success_is_verified(brown_batch):
     anchors, batch = brown_batch
-    ok = np.asarray(batch.success)
+    ok = np.asarray(batch.succeeded)
     assert ok.sum() >= 10
-    residuals = np.asarray(jax.vmap(lambda w: jnp.linalg.norm(brown(w)))(batch.w))
+    residuals = np.asarray(jax.vmap(lambda w: jnp.linalg.norm(brown(w)))(batch.value))
     assert np.all(residuals[ok] <= 1e-10)
-    assert np.all(np.asarray(batch.lam)[ok] == 1.0)
+    assert np.all(np.asarray(batch.alpha)[ok] == 1.0)
 
 
 def test_track_under_jit_and_vmap():
     anchors = jnp.array([[0.0] * 5, [0.2] * 5, [-0.3] * 5])
-    run = jax.jit(jax.vmap(lambda a: dh.track(brown, a, options=HOMPACK).w))
+    run = jax.jit(jax.vmap(lambda a: dh.track(brown, a, solver=HOMPACK).value))
     w = run(anchors)
     for i in range(3):
         assert float(jnp.linalg.norm(brown(w[i]))) <= 1e-10
@@ -265,13 +274,13 @@ def test_differentiates_by_implicit_function_theorem():
         return w**3 + w - c
 
     def root(c):
-        return dh.track(f, jnp.zeros(1), c).w[0]
+        return dh.track(f, jnp.zeros(1), c).value[0]
 
     c = jnp.array(3.0)
     w = root(c)
     g = jax.grad(root)(c)
     np.testing.assert_allclose(float(g), 1.0 / (3 * float(w) ** 2 + 1), rtol=1e-10)
-    gb = jax.grad(lambda c: dh.track_batch(f, jnp.zeros((2, 1)), c).w.sum())(c)
+    gb = jax.grad(lambda c: dh.track_batch(f, jnp.zeros((2, 1)), c).value.sum())(c)
     np.testing.assert_allclose(float(gb), 2.0 / (3 * float(w) ** 2 + 1), rtol=1e-10)
 
 
@@ -291,10 +300,10 @@ def test_a_changed_global_is_not_answered_from_the_old_program():
         for c in (0.5, 2.0, 0.5):
             _C = c
             r = dh.track(_reads_a_global, jnp.array([0.1]))
-            assert bool(r.success) and r.result == dh.RESULTS.successful
-            assert abs(float(_reads_a_global(r.w, None)[0])) <= 1e-10
-            np.testing.assert_allclose(float(r.w[0]), c ** (1 / 3), rtol=1e-12)
-            assert float(r.residual) == pytest.approx(abs(float(_reads_a_global(r.w, None)[0])))
+            assert bool(r.succeeded) and r.result == dh.RESULTS.successful
+            assert abs(float(_reads_a_global(r.value, None)[0])) <= 1e-10
+            np.testing.assert_allclose(float(r.value[0]), c ** (1 / 3), rtol=1e-12)
+            assert float(r.residual) == pytest.approx(abs(float(_reads_a_global(r.value, None)[0])))
     finally:
         _C = 0.5
 
@@ -311,7 +320,7 @@ def test_a_changed_closure_is_not_answered_from_the_old_program():
     again = dh.track_batch(f, anchors)
     for r, root in ((first, 0.5 ** (1 / 3)), (again, 2 ** (1 / 3))):
         assert r.counts()["successful"] == 3
-        np.testing.assert_allclose(np.asarray(r.w)[:, 0], root, rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(r.value)[:, 0], root, rtol=1e-12)
 
 
 def test_a_map_that_changes_while_it_runs_is_never_verified():
@@ -327,13 +336,13 @@ def test_a_map_that_changes_while_it_runs_is_never_verified():
         return w**3 - jax.pure_callback(host_c, jax.ShapeDtypeStruct((), jnp.float64))
 
     r = dh.track(f, jnp.array([0.1]))
-    assert bool(r.success)
+    assert bool(r.succeeded)
     calls["n"] = 0
     dh.track(f, jnp.array([0.1]))
     calls["last"], calls["n"] = calls["n"] - 1, 0  # the check is the run's last call
     r = dh.track(f, jnp.array([0.1]))
-    assert r.result == dh.RESULTS.stale_map and not bool(r.success)
-    np.testing.assert_allclose(float(r.w[0]), 0.5 ** (1 / 3), rtol=1e-12)
+    assert r.result == dh.RESULTS.stale_map and not bool(r.succeeded)
+    np.testing.assert_allclose(float(r.value[0]), 0.5 ** (1 / 3), rtol=1e-12)
     assert float(r.residual) == pytest.approx(1.5)
 
 
@@ -341,8 +350,8 @@ def test_without_the_fresh_trace_the_same_paths():
     anchors = jax.random.uniform(jax.random.PRNGKey(4), (6, 5), minval=-1, maxval=1)
     fresh = dh.track_batch(brown, anchors)
     cached = dh.track_batch(brown, anchors, fresh=False)
-    np.testing.assert_array_equal(np.asarray(fresh.w), np.asarray(cached.w))
-    np.testing.assert_array_equal(np.asarray(fresh.success), np.asarray(cached.success))
+    np.testing.assert_array_equal(np.asarray(fresh.value), np.asarray(cached.value))
+    np.testing.assert_array_equal(np.asarray(fresh.succeeded), np.asarray(cached.succeeded))
     np.testing.assert_allclose(np.asarray(fresh.residual), np.asarray(cached.residual), atol=1e-14)
 
 
@@ -366,7 +375,7 @@ def test_no_derivative_through_a_path_that_did_not_succeed():
     def flip_c(w, c):
         return c - w
 
-    g = jax.grad(lambda c: dh.track(flip_c, jnp.zeros(1), c).w[0])(jnp.array(1.0))
+    g = jax.grad(lambda c: dh.track(flip_c, jnp.zeros(1), c).value[0])(jnp.array(1.0))
     assert np.isnan(float(g))
     assert dh.track(flip_c, jnp.zeros(1), 1.0).result == dh.RESULTS.diverged
 
@@ -376,12 +385,12 @@ def test_no_derivative_through_a_path_that_did_not_succeed():
     anchors = jnp.array([[0.0], [20.0]])
     batch = dh.track_batch(mixed, anchors, 1.0)
     assert list(batch.result_names()) == ["successful", "diverged"]
-    g = jax.grad(lambda c: dh.track_batch(mixed, anchors, c).w.sum())(jnp.array(1.0))
+    g = jax.grad(lambda c: dh.track_batch(mixed, anchors, c).value.sum())(jnp.array(1.0))
     assert np.isnan(float(g))
 
     def masked(c):
         r = dh.track_batch(mixed, anchors, c)
-        return jnp.where(r.success[:, None], r.w, 0.0).sum()
+        return jnp.where(r.succeeded[:, None], r.value, 0.0).sum()
 
     assert float(jax.grad(masked)(jnp.array(1.0))) == pytest.approx(1.0, rel=1e-12)
 
@@ -402,8 +411,10 @@ def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
     parts = dh.track_batch(brown, anchors, max_lanes=64)
     assert sizes == [64, 64, 22]  # never more than 64 lanes' states at once
     assert list(parts.result_names()) == list(whole.result_names())
-    np.testing.assert_array_equal(np.asarray(parts.num_jac), np.asarray(whole.num_jac))
-    np.testing.assert_allclose(np.asarray(parts.w), np.asarray(whole.w), atol=1e-12)
+    np.testing.assert_array_equal(
+        np.asarray(parts.stats["num_jac"]), np.asarray(whole.stats["num_jac"])
+    )
+    np.testing.assert_allclose(np.asarray(parts.value), np.asarray(whole.value), atol=1e-12)
     np.testing.assert_allclose(np.asarray(parts.residual), np.asarray(whole.residual), atol=1e-14)
 
 
@@ -453,8 +464,8 @@ class TestValidation:
             dh.track_batch(f, jnp.zeros((2, 3)), {"s": jnp.ones((2, 3))})
 
     def test_float32_anchor_is_promoted(self):
-        r = dh.track(brown, np.zeros(5, np.float32), options=HOMPACK)
-        assert r.w.dtype == jnp.float64 and bool(r.success)
+        r = dh.track(brown, np.zeros(5, np.float32), solver=HOMPACK)
+        assert r.value.dtype == jnp.float64 and bool(r.succeeded)
 
     @pytest.mark.parametrize(
         "kwargs",
@@ -507,9 +518,9 @@ class TestValidation:
             rtol=np.float32(1e-4),
         )
         assert type(opts.max_steps) is int and type(opts.max_turn) is float
-        r = dh.track(brown, jnp.zeros(5), options=opts)
+        r = dh.track(brown, jnp.zeros(5), solver=opts)
         assert r.result == dh.RESULTS.max_steps_reached
-        assert int(r.num_steps) + int(r.num_rejected) == 3
+        assert int(r.stats["num_steps"]) + int(r.stats["num_rejected"]) == 3
         assert int(r.curve.count) == 4  # the start and three accepted points
 
     @pytest.mark.parametrize(
@@ -533,8 +544,10 @@ class TestValidation:
     def test_options_type(self):
         with pytest.raises(TypeError):
             dh.track(brown, jnp.zeros(5), options=3)
-        r = dh.track(brown, jnp.zeros(5), options=dict(rtol=5e-5, atol=5e-5))
-        assert bool(r.success)
+        with pytest.raises(TypeError, match="AbstractTracker"):
+            dh.track(brown, jnp.zeros(5), solver=dict(rtol=5e-5))
+        with pytest.raises(ValueError, match="per-call settings"):
+            dh.track(brown, jnp.zeros(5), solver=HOMPACK, options=dict(rtol=5e-5))
 
 
 def test_stragglers_move_to_narrower_pools():
@@ -548,12 +561,14 @@ def test_stragglers_move_to_narrower_pools():
     anchors = anchors.at[::7, 1].set(20.0)
     batch = dh.track_batch(mixed, anchors, width=16, chunk=2)
     traced = jax.jit(lambda a: dh.track_batch(mixed, a, width=16, chunk=2))(anchors)
-    np.testing.assert_array_equal(np.asarray(batch.num_jac), np.asarray(traced.num_jac))
+    np.testing.assert_array_equal(
+        np.asarray(batch.stats["num_jac"]), np.asarray(traced.stats["num_jac"])
+    )
     assert list(batch.result_names()[::7]) == ["diverged"] * 6
     # Diverged lanes end far out (||w|| ~ 1e4), where rounding differs between vmapped and
     # single runs; compare the finished paths exactly.
     for i in (1, 13, 39):
         single = dh.track(mixed, anchors[i])
-        assert bool(single.success) == bool(batch.success[i])
-        np.testing.assert_allclose(np.asarray(single.w), np.asarray(batch.w[i]), atol=1e-12)
-        assert int(single.num_jac) == int(batch.num_jac[i])
+        assert bool(single.succeeded) == bool(batch.succeeded[i])
+        np.testing.assert_allclose(np.asarray(single.value), np.asarray(batch.value[i]), atol=1e-12)
+        assert int(single.stats["num_jac"]) == int(batch.stats["num_jac"][i])
