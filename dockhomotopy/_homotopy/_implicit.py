@@ -12,7 +12,6 @@ import equinox as eqx
 import jax
 import jax.extend as jex
 import jax.numpy as jnp
-import lineax as lx
 from jax.interpreters import ad, batching, mlir
 
 
@@ -146,6 +145,4 @@ def _implicit_root_jvp(primals, tangents, *, homotopy):
     target = forward_differentiable(lambda v, ar: homotopy.target(v, a, ar))
     _, df = eqx.filter_jvp(lambda ar: target(w, ar), (args,), (t_args,))
     jac = jax.jacfwd(lambda v: homotopy.target(v, a, args))(w)
-    # dw = -(dF/dw)^-1 dF: a lineax LU solve, as optimistix's implicit adjoint makes.
-    solution = lx.linear_solve(lx.MatrixLinearOperator(jac), df, lx.LU(), throw=False)
-    return w, -solution.value
+    return w, -jnp.linalg.solve(jac, df)
