@@ -330,7 +330,7 @@ def _check_devices(solver, n1, devices):
         if linear_solver.uses_lapack(n1):
             raise ValueError(
                 f"track_batch over {len(devices)} CPU devices needs a linear solver without "
-                f"LAPACK calls, NormalFlow(linear_solver=GaussJordan()); got "
+                f"LAPACK calls, NormalFlow(linear_solver=GaussJordan()) (the old 'gauss'); got "
                 f"{linear_solver!r} (-> {linear_solver.resolve(n1)!r} for {n1 - 1} unknowns): "
                 "jaxlib's LAPACK kernels can deadlock when several host devices run at once."
             )

@@ -1,13 +1,11 @@
 """How much memory a batch takes, how much there is, and what cannot fit.
 
 `track_batch` keeps the tracker's state of every lane of the part it is tracking, and the
-result of every lane. Measured peak RSS per lane (one CPU, jax 0.10, 16384 against 65536
-anchors): 8.9 KB for Example 1 (n = 9), 7.2 KB for Brown's function with n = 10, 30 KB with
-n = 30; most of it is the end game's Jacobians of every lane at once. `LANE_BYTES` bounds
-that from above; a batch larger than what fits in a quarter of the available memory is
+result of every lane. Most of a lane's peak is the end game's Jacobians of every lane at
+once; `lane_bytes` bounds it from above (`benchmarks/README.md`, "Tracker options", has the
+measured peaks). A batch larger than what fits in a quarter of the available memory is
 tracked in consecutive parts (the same result, lane for lane), and one whose results alone
-would not fit is refused before any work.
-"""
+would not fit is refused before any work."""
 
 from __future__ import annotations
 

@@ -104,7 +104,7 @@ def _mapped(result, source, target, table: dict[str, str]):
             out = target.where(code == getattr(source, name), getattr(target, other), out)
         return out
 
-    for _ in range(jnp.ndim(result._value)):
+    for _ in range(jnp.ndim(result == source.successful)):
         one = jax.vmap(one)
     return one(result)
 
