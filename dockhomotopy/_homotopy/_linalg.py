@@ -172,7 +172,8 @@ class AbstractLinearSolver(eqx.Module):
     A subclass gives `newton_and_tangent` (the n x (n+1) system of the normal flow) and
     `newton_step` (the square system of the end game at alpha = 1), and says whether it
     calls LAPACK (`uses_lapack`): `track_batch` over several CPU devices allows only
-    solvers that do not.
+    solvers that do not (jaxlib's batched LAPACK kernels wait on the thread pool that runs
+    the devices' programs, and two devices on two cores deadlock).
     """
 
     @abc.abstractmethod

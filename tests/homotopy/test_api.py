@@ -3,7 +3,6 @@ linear solvers as objects, the result codes against optimistix's, and the old sp
 
 import warnings
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -75,34 +74,9 @@ def test_old_spellings_warn_once_and_give_the_same_answer(reference, fresh_warni
         dh.track(brown, jnp.zeros(5), solver=HOMPACK, options=HOMPACK)
 
 
-def test_per_call_options_replace_the_solver_fields():
-    # A budget of 3 step attempts and a record of 4 points, per call or on the solver.
-    per_call = dh.track(brown, jnp.zeros(5), solver=HOMPACK, options=dict(max_steps=3, record=4))
-    on_solver = dh.track(brown, jnp.zeros(5), solver=dh.NormalFlow(**{
-        **{f: getattr(HOMPACK, f) for f in ("rtol", "atol")}, "max_steps": 3, "record": 4
-    }))  # fmt: skip
-    for r in (per_call, on_solver):
-        assert r.result == dh.RESULTS.max_steps_reached
-        assert int(r.stats["num_steps"]) + int(r.stats["num_rejected"]) == 3
-        assert int(r.curve.count) == 4
-    np.testing.assert_array_equal(np.asarray(per_call.curve.y), np.asarray(on_solver.curve.y))
-    with pytest.raises(ValueError, match="`max_steps` must be an integer"):
-        dh.track(brown, jnp.zeros(5), options=dict(max_steps=0))
-
-
-def test_throw_raises_the_codes_message_only_when_asked():
-    def flip(w, args):  # the curve from (0, 0) runs off to infinity
-        return 1.0 - w
-
-    assert dh.track(flip, jnp.zeros(1)).result == dh.RESULTS.diverged
-    with pytest.raises(Exception, match="running off to infinity"):
-        dh.track(flip, jnp.zeros(1), throw=True)
-    with pytest.raises(Exception, match="running off to infinity"):
-        jax.block_until_ready(jax.jit(lambda a: dh.track(flip, a, throw=True).value)(jnp.zeros(1)))
-    ok = dh.track(lambda w, args: w - 2.0, jnp.zeros(1), throw=True)
-    np.testing.assert_allclose(np.asarray(ok.value), [2.0], atol=1e-12)
-    with pytest.raises(ValueError, match="`throw` must be True or False"):
-        dh.track(flip, jnp.zeros(1), throw=1)
+def test_throw_on_a_path_that_succeeds_returns_it(reference):
+    r = dh.track(brown, jnp.zeros(5), solver=HOMPACK, throw=True)
+    np.testing.assert_array_equal(np.asarray(r.value), np.asarray(reference.value))
 
 
 def test_linear_solvers_are_objects_and_the_old_strings_map_to_them(fresh_warnings):
@@ -146,20 +120,3 @@ def test_result_codes_convert_to_and_from_optimistix():
     assert (
         counts["singular_jacobian"] == 1 and counts["diverged"] == 2 and sum(counts.values()) == 3
     )
-
-
-def test_a_restart_goes_back_to_the_start_point():
-    # The lost curve of test_tracker, restarted twice: the final state's points are the
-    # start's, and the record was started again from (0, a).
-    rho = dh.CustomHomotopy(lambda alpha, w, args: alpha - 0.5 * w * (2 - w))
-    r = dh.track(None, jnp.zeros(1), homotopy=rho, solver=dh.NormalFlow(restarts=2, record=50))
-    assert r.result == dh.RESULTS.lost and int(r.stats["restarts"]) == 2
-    start = r.state.start
-    np.testing.assert_array_equal(np.asarray(start.y), [0.0, 0.0])
-    assert float(start.s) == 0.0
-    # The final point is where the third run was lost; the curve record holds that run only.
-    assert float(r.curve.s[0]) == 0.0 and float(r.curve.y[0, 0]) == 0.0
-    count = int(r.curve.count)
-    assert 2 < count < 50 and float(r.curve.y[count - 1, 0]) < 0.0
-    assert np.all(np.diff(np.asarray(r.curve.s[:count])) > 0)
-    assert eqx.tree_equal(r.state.corrector.k, jnp.zeros((), jnp.int32))

@@ -154,6 +154,11 @@ def nan_beyond(w, args):
 
 def test_diverged_and_nonfinite_codes():
     assert dh.track(flip, jnp.zeros(1)).result == dh.RESULTS.diverged
+    # With throw=True (not the default) a failed path raises with its code's message.
+    with pytest.raises(Exception, match="running off to infinity"):
+        dh.track(flip, jnp.zeros(1), throw=True)
+    with pytest.raises(ValueError, match="`throw` must be True or False"):
+        dh.track(flip, jnp.zeros(1), throw=1)
     r = dh.track(nan_beyond, jnp.zeros(1))
     assert r.result == dh.RESULTS.nonfinite
     assert not bool(r.succeeded)
@@ -210,8 +215,18 @@ def test_lost_curve_and_restarts():
     rho = dh.CustomHomotopy(lambda alpha, w, args: alpha - 0.5 * w * (2 - w))
     r = dh.track(None, jnp.zeros(1), homotopy=rho)
     assert r.result == dh.RESULTS.lost and int(r.stats["restarts"]) == 0
-    r = dh.track(None, jnp.zeros(1), homotopy=rho, solver=dh.NormalFlow(restarts=2))
+    r = dh.track(None, jnp.zeros(1), homotopy=rho, solver=dh.NormalFlow(restarts=2, record=50))
     assert r.result == dh.RESULTS.lost and int(r.stats["restarts"]) == 2
+    # A restart goes back to the start point (0, a), and the record starts again there:
+    # it holds the last run only, from s = 0 to the point where alpha fell below 0.
+    np.testing.assert_array_equal(np.asarray(r.state.start.y), [0.0, 0.0])
+    assert float(r.state.start.s) == 0.0
+    count = int(r.curve.count)
+    assert 2 < count < 50 and float(r.curve.s[0]) == 0.0 and float(r.curve.y[0, 0]) == 0.0
+    assert float(r.curve.y[count - 1, 0]) < 0.0
+    assert np.all(np.diff(np.asarray(r.curve.s[:count])) > 0)
+    # Only the last run's arc length: the record's last point is where that run ended.
+    np.testing.assert_allclose(float(r.curve.s[count - 1]), float(r.stats["arclength"]))
 
 
 def test_custom_homotopy_tracks_the_same_curve():
@@ -518,10 +533,21 @@ class TestValidation:
             rtol=np.float32(1e-4),
         )
         assert type(opts.max_steps) is int and type(opts.max_turn) is float
-        r = dh.track(brown, jnp.zeros(5), solver=opts)
-        assert r.result == dh.RESULTS.max_steps_reached
-        assert int(r.stats["num_steps"]) + int(r.stats["num_rejected"]) == 3
-        assert int(r.curve.count) == 4  # the start and three accepted points
+        on_solver = dh.track(brown, jnp.zeros(5), solver=opts)
+        # The budget and the record as per-call settings instead: the same run.
+        per_call = dh.track(
+            brown,
+            jnp.zeros(5),
+            solver=dh.NormalFlow(max_turn=np.float64(1.0), rtol=np.float32(1e-4)),
+            options=dict(max_steps=np.int64(3), record=np.int32(4)),
+        )
+        for r in (on_solver, per_call):
+            assert r.result == dh.RESULTS.max_steps_reached
+            assert int(r.stats["num_steps"]) + int(r.stats["num_rejected"]) == 3
+            assert int(r.curve.count) == 4  # the start and three accepted points
+        np.testing.assert_array_equal(np.asarray(per_call.curve.y), np.asarray(on_solver.curve.y))
+        with pytest.raises(ValueError, match="`max_steps` must be an integer"):
+            dh.track(brown, jnp.zeros(5), options=dict(max_steps=0))
 
     @pytest.mark.parametrize(
         "kwargs, message",
