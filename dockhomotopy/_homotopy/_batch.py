@@ -4,7 +4,8 @@ Under `vmap` a `while_loop` runs until its slowest lane ends. So the batch is tr
 pool of `width` slots: each round advances every slot by at most `chunk` steps, then each slot
 whose path has ended takes the next waiting anchor. A few long paths then cost about their own
 length times the pool width, not times the whole batch. When the queue is empty and only
-stragglers are left, they move to a pool eight times narrower (called from the host; under
+stragglers are left, they move to a pool eight times narrower, of at least 8 lanes (every
+vectorised program runs a multiple of 8 lanes: see `_lanes.py`), called from the host (under
 `jit` or `grad` the batch runs in one compiled pool instead).
 
 Over several devices (`jax.devices()`: GPUs, or host devices, one per core, with
@@ -31,6 +32,7 @@ from . import _iterate
 from ._fresh import FreshMap
 from ._implicit import stop_gradient_arrays
 from ._iterate import AbstractTracker
+from ._lanes import LANES, pad_lanes, padded
 from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
 from ._memory import check_fits, default_max_lanes
@@ -126,15 +128,16 @@ def new_pool(width: int):
     return slots, jnp.asarray(width, slots.dtype)
 
 
-# Failed landings are landed again this many lanes at a time.
-_RELAND_WIDTH = 8
+# Failed landings are landed again this many lanes at a time (a multiple of `LANES`).
+_RELAND_WIDTH = LANES
 
 
 def _land_again(solver, hom, anchors, args, states, landings):
     # Under vmap a second end game for every lane would cost every lane the longest one;
     # the failed lanes (usually few or none) are gathered instead.
     todo = ~jax.vmap(solver.landed)(states, landings)
-    width = min(_RELAND_WIDTH, anchors.shape[0])
+    # The batch has a multiple of LANES lanes (`run_tiers`, `run_pool`).
+    width = _RELAND_WIDTH
 
     def body(carry):
         landings, todo = carry
@@ -164,12 +167,15 @@ def finish(solver, homotopy, anchors, args, states) -> TrackResult:
 def run_pool(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackResult:
     """The whole batch in one traceable pool (used under tracing and on each device)."""
     num = anchors.shape[0]
+    anchors = pad_lanes(anchors, num)
+    lanes = anchors.shape[0]
     states = start(solver, homotopy, anchors, args)
-    queue = jnp.arange(num)
+    queue = jnp.arange(lanes)
     states, _, _ = advance(
-        solver, homotopy, anchors, args, states, queue, num, min(width, num), chunk, 0
+        solver, homotopy, anchors, args, states, queue, lanes, min(padded(width), lanes), chunk, 0
     )
-    return finish(solver, homotopy, anchors, args, states)
+    result = finish(solver, homotopy, anchors, args, states)
+    return jax.tree_util.tree_map(lambda x: x[:num], result)
 
 
 @eqx.filter_jit
@@ -211,13 +217,17 @@ def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int, stop=None
 
     Control comes back to the host about every `_CALL_SECONDS`; then a pending Ctrl-C is
     raised, and `Stopped` is raised once `stop` (a `threading.Event`) is set."""
+    # Every pool, and the start and end of the batch, runs a multiple of LANES lanes: the
+    # anchors are padded with copies of the last, and the pools' widths rounded up.
     num = anchors.shape[0]
+    anchors = pad_lanes(anchors, num)
     states = _start_jit(solver, homotopy, anchors, args)
-    queue, count = np.arange(num), num
-    width = min(width, num)
+    queue, count = np.arange(anchors.shape[0]), anchors.shape[0]
+    width = min(padded(width), count)
     rounds = _FIRST_ROUNDS
     while True:
-        narrower = width // _TIER_RATIO if width >= 2 * _TIER_RATIO else 0
+        narrower = padded(width // _TIER_RATIO)
+        narrower = narrower if narrower < width else 0
         pool, more = new_pool(width), True
         while more:
             started = time.perf_counter()
@@ -245,8 +255,9 @@ def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int, stop=None
         if running.size == 0:
             break
         queue = np.concatenate([running, np.flatnonzero(ended)])
-        count, width = int(running.size), max(narrower, 1)
-    return _finish_jit(solver, homotopy, anchors, args, states)
+        count, width = int(running.size), narrower
+    result = _finish_jit(solver, homotopy, anchors, args, states)
+    return jax.tree_util.tree_map(lambda x: x[:num], result)
 
 
 @eqx.filter_jit
@@ -361,7 +372,10 @@ def track_batch(
     - `fn`, `args`, `solver`, `options`, `homotopy`, `fresh`: as for `track` (the map is
         traced afresh once per call, and every path is verified with that trace).
     - `anchors`: `Float[Array, "N n"]`, one anchor per row.
-    - `width`: how many paths advance side by side (lanes of the vectorised step).
+    - `width`: how many paths advance side by side (lanes of the vectorised step),
+        rounded up to a multiple of 8: every vectorised program runs a multiple of 8
+        lanes, a lone `track` too, so that an anchor's path, code and root are the same
+        (bitwise, on one device) whatever batch it is in, in whatever order.
     - `chunk`: steps each lane takes between refills of finished lanes.
     - `devices`: the devices to spread the batch over; default `jax.devices()`. With more
         than one, the anchors are split evenly and each device tracks its share (on

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 from ._implicit import implicit_root, nan_tangent_unless, stop_gradient_arrays
+from ._lanes import on_lanes
 from ._maps import AbstractHomotopy
 from ._results import RESULTS, TrackResult
 
@@ -185,3 +186,10 @@ def run(tracker: AbstractTracker, homotopy: AbstractHomotopy, a: Array, args: An
     state = start(tracker, homotopy, a, args)
     state = advance(tracker, homotopy, a, args, state)
     return finish(tracker, homotopy, a, args, state)
+
+
+def run_alone(tracker: AbstractTracker, homotopy: AbstractHomotopy, a: Array, args: Any):
+    """`run` for one anchor, computed as a lane of a vectorised program (see `LANES`), so
+    that it rounds as the same anchor does in any batch."""
+    out = on_lanes(lambda a: run(tracker, homotopy, a, args), a[None])
+    return jax.tree_util.tree_map(lambda x: x[0], out)

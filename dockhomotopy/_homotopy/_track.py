@@ -13,7 +13,7 @@ from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from ._deprecated import warn_once
 from ._fresh import FreshMap
-from ._iterate import PER_CALL_OPTIONS, AbstractTracker, run
+from ._iterate import PER_CALL_OPTIONS, AbstractTracker, run_alone
 from ._maps import AbstractHomotopy, FixedPointHomotopy
 from ._normal_flow import NormalFlow
 from ._results import RESULTS, TrackResult
@@ -171,7 +171,7 @@ def prepare(fn, anchors, args, solver, homotopy, ndim: int, name: str):
     return hom, anchors
 
 
-_run_jit = eqx.filter_jit(run)
+_run_jit = eqx.filter_jit(run_alone)
 
 
 def _raise_unless_successful(result: TrackResult) -> TrackResult:
