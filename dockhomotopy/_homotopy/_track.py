@@ -200,7 +200,10 @@ def track(
     for almost every anchor `a` (or runs off to infinity).
 
     Works under `jax.jit` and `jax.vmap`; one compilation serves every anchor and every value
-    of `args` with the same shapes. The answer `value` can be differentiated with respect to
+    of `args` with the same shapes. The path is computed as one lane of a vectorised
+    program, as `track_batch` computes each of its anchors: the code, steps and root of an
+    anchor are bitwise the same alone and in any batch, in any order (outside a `vmap` of
+    your own, on one device). The answer `value` can be differentiated with respect to
     `args` (implicit function theorem at the root); where the path did not succeed, the
     derivative is NaN.
 
