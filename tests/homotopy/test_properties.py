@@ -15,7 +15,7 @@ import hypothesis.extra.numpy as hnp
 import hypothesis.strategies as st
 import jax.numpy as jnp
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 
 import dockhomotopy as dh
 from dockhomotopy._homotopy._results import NAMES
@@ -64,7 +64,8 @@ def _cube_root(w, args):
     return w**3 - args
 
 
-@settings(_profile(), max_examples=min(_profile().max_examples, 4))
+# Each accepted option value compiles a tracker of its own: fewer in the default profile.
+@settings(_profile(), max_examples=4 if PROFILE == "default" else _profile().max_examples)
 @given(field=st.sampled_from(FLOAT_FIELDS + INT_FIELDS), value=any_value)
 def test_an_option_value_is_a_clean_error_or_a_valid_run(field, value):
     try:
@@ -88,6 +89,8 @@ DTYPES = (np.float64, np.float32, np.int64, np.int32, np.bool_, np.complex128, n
     batch=st.booleans(),
     fill=st.sampled_from([0.5, math.nan, math.inf]),
 )
+# A valid run (integer anchors, a batch), which a small profile's few draws may miss.
+@example(shape=(2, 1), dtype=np.int64, batch=True, fill=0.5)
 def test_an_anchor_of_any_shape_or_dtype_is_a_clean_error_or_a_valid_run(
     shape, dtype, batch, fill
 ):
