@@ -13,6 +13,7 @@ import numpy as np
 from jaxtyping import PyTree
 
 from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate
+from ._cache import setup as _setup_compile_cache
 from ._files import json_text
 from ._homotopy._batch import track_batch
 from ._homotopy._maps import FixedPointHomotopy
@@ -253,6 +254,7 @@ def solve(
     for a docking problem); a path that fails verification is counted as a failure, never
     as a solution.
     """
+    _setup_compile_cache()  # once per process: see `use_compile_cache`
     problem = as_problem(problem)
     plan = _plan(problem, args, homotopy, scaling, bounds)
     if options is None:

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
 
+from ._cache import setup as _setup_compile_cache
 from ._files import check_writable, json_text, write_text
 from ._solve import SolveReport, solve, solve_anchors
 
@@ -176,6 +177,7 @@ def sweep(
     """
     from tqdm.auto import tqdm
 
+    _setup_compile_cache()  # once per process, before the first compile: `use_compile_cache`
     key = jax.random.PRNGKey(0) if key is None else key
     values = list(values)
     settings = _settings(parameter, values, num_anchors, key, continuation, solve_kwargs, meta)

@@ -27,7 +27,7 @@ import jax
 
 import dockhomotopy as dh
 
-from . import _paper
+from . import _cache, _paper
 from ._files import check_writable, json_text, write_bytes, write_text
 from ._reproduce import DEFAULT_ANCHORS, QUICK_ANCHORS, STAGES, check_solve_fits, timed_solve
 
@@ -326,6 +326,12 @@ def _common_options(p, anchors_default, anchors_help) -> None:
         metavar="S",
         help="seed of the random anchors (default 0); results repeat for a seed",
     )
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="compile afresh, store nothing (default: compiled solvers are kept in "
+        "$DOCKHOMOTOPY_CACHE_DIR or ~/.cache/dockhomotopy/jax; DOCKHOMOTOPY_CACHE=0: off)",
+    )
 
 
 def _add_reproduce(p) -> None:
@@ -444,8 +450,8 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="dockhomotopy",
         description="Optimal trajectories for a space robot docking with a moving target, by "
-        "probability-one homotopy. Set JAX_COMPILATION_CACHE_DIR to "
-        "reuse compiled solvers between runs.",
+        "probability-one homotopy. Compiled solvers are kept on disk for the next run "
+        "(see --no-cache).",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {dh.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -548,6 +554,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else 0
     stop = _Interrupts()
     try:
+        _cache.setup(enabled=not ns.no_cache, warn=lambda m: _log(f"dockhomotopy: warning: {m}"))
         return ns.run(ns)
     except ValueError as e:
         print(f"dockhomotopy: error: {e}", file=sys.stderr)
