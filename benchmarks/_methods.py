@@ -4,22 +4,21 @@ dockhomotopy, scipy.optimize.root multistart, optimistix under vmap, CasADi + IP
 from __future__ import annotations
 
 import time
-import warnings
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from scipy.optimize import root
 
 import dockhomotopy as dh
 from benchmarks._common import timed
 from benchmarks._measure import Outcome
+from benchmarks._multistart import root_all as _root_all
 
 # Tolerances handed to the alternatives: tight enough that a converged run meets the
-# verification threshold (||F|| <= 1e-10), as a user aiming at that threshold would set them.
-SCIPY_TOL = 1e-12
+# verification threshold (||F|| <= 1e-10), as a user aiming at that threshold would set them
+# (scipy's, SCIPY_TOL, is in `_multistart`).
 OPTX_RTOL, OPTX_ATOL = 1e-10, 1e-12
 OPTX_MAX_STEPS = 100
 
@@ -56,23 +55,6 @@ def scipy_root(residual, a, anchors, method: str, *, label: str | None = None) -
     run = time.perf_counter() - t0
     note = f"{failures} raised" if failures else ""
     return Outcome(label or f"scipy-{method}", ws, 0.0, run, note=note)
-
-
-def _root_all(residual, a, anchors, method):
-    # The multistart loop: `(end points, how many starts raised)`. Top level, so that
-    # `scipy_root_processes` can hand shares of it to worker processes.
-    anchors = np.asarray(anchors, dtype=np.float64)
-    ws = np.full_like(anchors, np.nan)
-    failures = 0
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # overflow in cos/sin far from the box, etc.
-        with np.errstate(all="ignore"):
-            for i, x0 in enumerate(anchors):
-                try:
-                    ws[i] = root(residual, x0, args=(a,), method=method, tol=SCIPY_TOL).x
-                except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-                    failures += 1
-    return ws, failures
 
 
 def _ready(_):
