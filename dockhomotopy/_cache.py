@@ -156,8 +156,9 @@ def setup(*, enabled: bool = True, warn: Callable[[str], None] | None = None) ->
                     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
             _decided.append(directory)
         decided = _decided[0]
-    if decided is None and jax.config.jax_compilation_cache_dir:
-        return Path(jax.config.jax_compilation_cache_dir)
+    user_dir = jax.config.jax_compilation_cache_dir
+    if decided is None and user_dir and jax.config.jax_enable_compilation_cache:
+        return Path(user_dir)
     return decided
 
 

@@ -329,8 +329,9 @@ def _common_options(p, anchors_default, anchors_help) -> None:
     p.add_argument(
         "--no-cache",
         action="store_true",
-        help="compile afresh, store nothing (default: compiled solvers are kept in "
-        "$DOCKHOMOTOPY_CACHE_DIR or ~/.cache/dockhomotopy/jax; DOCKHOMOTOPY_CACHE=0: off)",
+        help="do not keep compiled solvers on disk (default: kept in $DOCKHOMOTOPY_CACHE_DIR "
+        "or ~/.cache/dockhomotopy/jax; DOCKHOMOTOPY_CACHE=0 is the same; a JAX cache you "
+        "configured yourself stays on)",
     )
 
 
