@@ -86,6 +86,38 @@ SCIPY = textwrap.dedent(
 )
 
 
+# The command in-process, with JAX's own timers of every program it traces, lowers and
+# compiles (`jax.monitoring` duration events; "compile" is a cache read when it hits).
+PROGRAMS = textwrap.dedent(
+    """
+    import contextlib, io, json, sys
+    from jax import monitoring
+    from jax._src import dispatch
+    import dockhomotopy.cli as cli
+    stages = {
+        dispatch.JAXPR_TRACE_EVENT: "trace_s",
+        dispatch.JAXPR_TO_MLIR_MODULE_EVENT: "lower_s",
+        dispatch.BACKEND_COMPILE_EVENT: "compile_s",
+    }
+    programs = {}
+
+    def listen(event, seconds, **kwargs):
+        if event in stages:
+            name = str(kwargs.get("fun_name", "?"))
+            if event != dispatch.JAXPR_TRACE_EVENT and name.startswith("jit_"):
+                name = name[4:]  # the module of `f` is "jit_f"
+            row = programs.setdefault(name, {"trace_s": 0.0, "lower_s": 0.0, "compile_s": 0.0})
+            row[stages[event]] += seconds
+
+    monitoring.register_event_duration_secs_listener(listen)
+    with contextlib.redirect_stdout(io.StringIO()):
+        rc = cli.main(["solve", "--example", sys.argv[1], "--anchors", sys.argv[2], "--json"])
+    assert rc == 0
+    print(json.dumps(programs))
+    """
+)
+
+
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -174,6 +206,22 @@ def measure(example: int, num: int, repeats: int, work: Path) -> list[dict]:
     return rows
 
 
+def programs(example: int, num: int, work: Path) -> dict:
+    """Per program of the command: seconds tracing, lowering and compiling, with an empty
+    cache and then with the cache it filled (`--programs`)."""
+    cache = work / f"programs-{example}-{num}"
+    cmd = [sys.executable, "-c", PROGRAMS, str(example), str(num)]
+    out = {}
+    for state in ("empty_cache", "warm_cache"):
+        seconds, stdout, load = _timed(cmd, _env(cache))
+        rows = json.loads(stdout.strip().splitlines()[-1])
+        totals = {k: sum(r[k] for r in rows.values()) for k in ("trace_s", "lower_s", "compile_s")}
+        out[state] = {"wall_s": seconds, "load": load, "totals": totals, "programs": rows}
+        _log(f"example {example}, {num} anchors, {state}: {seconds:.1f} s; " + ", ".join(
+            f"{k} {v:.2f}" for k, v in totals.items()))
+    return out
+
+
 def acceptance(rows: list[dict], floor: dict) -> dict:
     """The issue's three time-to-answer checks, where this run measured them."""
     by = {(r["example"], r["anchors"], r["method"]): r["wall_s"] for r in rows}
@@ -213,6 +261,12 @@ def main(argv=None):
     parser.add_argument(
         "--quick", action="store_true", help="a smoke test: Example 1, 64 anchors, one repeat"
     )
+    parser.add_argument(
+        "--programs",
+        action="store_true",
+        help="instead: the command's seconds per compiled program (trace, lower, compile), "
+        "empty and warm cache, to results/first_call_programs.json",
+    )
     _common.add_output_options(parser, pin=False)
     opts = parser.parse_args(argv)
     _common.apply_output_options(opts, pin=False)
@@ -222,6 +276,24 @@ def main(argv=None):
         parser.error("--examples: 1 and/or 3")
     repeats = max(1, opts.repeats)
     t0 = time.perf_counter()
+    if opts.programs:
+        with tempfile.TemporaryDirectory(prefix="time-to-answer-") as tmp:
+            cases = {
+                f"example{e}_{n}": programs(e, n, Path(tmp))
+                for e in opts.examples
+                for n in opts.anchors
+            }
+        payload = {"benchmark": "first_call_programs", "command": " ".join(sys.argv),
+                   "load_average_before": list(os.getloadavg()), "cases": cases}
+        path = write_json("first_call_programs", payload)
+        for name, case in cases.items():
+            for state, run in case.items():
+                top = sorted(run["programs"].items(), key=lambda kv: -sum(kv[1].values()))[:8]
+                print(f"\n{name}, {state}: {run['wall_s']:.1f} s wall; {run['totals']}")
+                for prog, r in top:
+                    print(f"  {prog}: " + ", ".join(f"{k} {v:.2f}" for k, v in r.items()))
+        print(f"\nwrote {path}")
+        return payload
     load_before = os.getloadavg()
     floor = floors(repeats)
     rows = []
