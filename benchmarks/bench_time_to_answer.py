@@ -104,8 +104,8 @@ PROGRAMS = textwrap.dedent(
     def listen(event, seconds, **kwargs):
         if event in stages:
             name = str(kwargs.get("fun_name", "?"))
-            if event != dispatch.JAXPR_TRACE_EVENT and name.startswith("jit_"):
-                name = name[4:]  # the module of `f` is "jit_f"
+            if name.startswith("jit(") and name.endswith(")"):
+                name = name[4:-1]  # lowering and compiling name the program of f "jit(f)"
             row = programs.setdefault(name, {"trace_s": 0.0, "lower_s": 0.0, "compile_s": 0.0})
             row[stages[event]] += seconds
 
