@@ -241,7 +241,7 @@ def _pick_zero_curve(report: SolveReport):
     curves = report.track.curve
     count = np.asarray(curves.count)
     alpha = np.asarray(curves.alpha)
-    arclength = np.asarray(report.track.arclength)
+    arclength = np.asarray(report.track.stats["arclength"])
     candidates = report.best.anchors if report.best is not None else np.arange(count.size)
     turns = [(alpha_turns(alpha[i, : count[i]]), float(arclength[i]), int(i)) for i in candidates]
     _, _, index = max(turns)
@@ -258,7 +258,7 @@ def _zero_curve_summary(case: ReproducedCase, index: int, curve) -> dict:
         # The curve was picked among the paths to the best solution whenever there is one.
         "reached": case.report.best is not None,
         "points": count,
-        "arclength": float(np.asarray(case.report.track.arclength)[index]),
+        "arclength": float(np.asarray(case.report.track.stats["arclength"])[index]),
         "alpha_turns": alpha_turns(alpha),
         "s": np.asarray(curve.s)[:count].tolist(),
         "alpha": alpha.tolist(),

@@ -15,6 +15,7 @@ from jaxtyping import PyTree
 from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate
 from ._files import json_text
 from ._homotopy._batch import track_batch
+from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
@@ -40,7 +41,7 @@ class SolveReport:
         "nonphysical" (a root the problem does not admit, e.g. t_f <= 0). Counts add up to
         `anchors`.
     - `solutions`: the distinct solutions, sorted by cost.
-    - `track`: the raw batched `TrackResult` (its `w` in the units of the unscaled problem).
+    - `track`: the raw batched `TrackResult` (its `value` in the units of the unscaled problem).
     - `homotopy`: which map was tracked: "fixed-point" (the paper's eq. 24) or "bounded"
         (`BoundedHomotopy` on the problem's `Bounds`).
     - `scaling`: the `Scaling` the tracker worked in (None: unscaled).
@@ -232,9 +233,11 @@ def solve(
         [0.5, 3]).
     - `anchors`: an explicit `(N, num_unknowns)` array of anchors (unscaled units) instead
         of a draw.
-    - `options`: tracking options (`NormalFlow`); default `NormalFlow()` for the
-        fixed-point map, and `BOUNDED_OPTIONS` (tighter tolerances, two restarts, a larger
-        step budget: bounded curves are long) for the bounded one.
+    - `options`: the tracker, a `NormalFlow` (or a dict of its fields), given to
+        `track_batch` as its `solver=`; a dict of only per-call settings ("max_steps",
+        "record") is given as `track_batch`'s `options=`, on `NormalFlow()`. Default
+        `NormalFlow()` for the fixed-point map, and `BOUNDED_OPTIONS` (tighter tolerances,
+        two restarts, a larger step budget: bounded curves are long) for the bounded one.
     - `homotopy`: "fixed-point" (the paper's eq. 24, exactly), "bounded"
         (`BoundedHomotopy` on `bounds`: curves stay bounded by construction, answers with
         a bound active get the code `at_bound`), or "auto": the problem's
@@ -264,24 +267,26 @@ def solve(
         anchors = _draw(problem, plan, num_anchors, key, anchor_box)
     else:
         anchors = plan.to_scaled(anchors)
+    solver, per_call = _tracker(options)
     r = track_batch(
         None,
         anchors,
         plan.args,
-        options=options,
+        solver=solver,
+        options=per_call,
         width=width,
         devices=devices,
         homotopy=plan.homotopy,
     )
-    r = eqx.tree_at(lambda t: t.w, r, plan.from_scaled(r.w))
+    r = eqx.tree_at(lambda t: t.value, r, plan.from_scaled(r.value))
     if r.curve is not None and plan.scaling is not None:
         y = r.curve.y
         y = jnp.concatenate([y[..., :1], plan.from_scaled(y[..., 1:])], axis=-1)
         r = eqx.tree_at(lambda t: t.curve.y, r, y)
-    norms, verdict = _verify(problem, r.w, args)
+    norms, verdict = _verify(problem, r.value, args)
     norms = np.asarray(norms)
-    success = np.asarray(r.success)
-    finite = np.isfinite(norms) & np.all(np.isfinite(np.asarray(r.w)), axis=1)
+    success = np.asarray(r.succeeded)
+    finite = np.isfinite(norms) & np.all(np.isfinite(np.asarray(r.value)), axis=1)
     root = success & finite & (norms <= residual_tol)
     verified = root & np.asarray(verdict.admissible)
 
@@ -290,7 +295,7 @@ def solve(
     results["unverified"] = int((success & ~root).sum())
     results["nonphysical"] = int((root & ~verified).sum())
 
-    solutions = _distinct_solutions(np.asarray(r.w), verified, norms, verdict)
+    solutions = _distinct_solutions(np.asarray(r.value), verified, norms, verdict)
     if classify:
         _classify(problem, solutions, args)
     relate(solutions, problem.angles)
@@ -309,6 +314,18 @@ def solve(
 
 BOUNDED_OPTIONS = NormalFlow(rtol=1e-5, atol=1e-5, restarts=2, max_steps=4000)
 """The default tracking options of the bounded homotopy (see `solve`)."""
+
+
+def _tracker(options) -> tuple[AbstractTracker | None, dict | None]:
+    # `solve`'s `options` as `track_batch`'s `(solver, options)`: a tracker, or a dict of
+    # NormalFlow's fields, is the solver; a dict of per-call settings only stays `options`
+    # (on the default tracker), as `track_batch` reads it. Anything else goes on as
+    # `options`, for `track_batch` to refuse with its own message.
+    if isinstance(options, AbstractTracker):
+        return options, None
+    if isinstance(options, dict) and not set(options) <= set(PER_CALL_OPTIONS):
+        return NormalFlow(**options), None
+    return None, options
 
 
 def _draw(problem, plan, num_anchors, key, anchor_box):

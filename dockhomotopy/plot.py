@@ -330,7 +330,7 @@ def zero_curve(
 
     **Arguments:**
 
-    - `curve`: a [`dockhomotopy.Curve`][] from `dh.track(..., options=dh.NormalFlow(record=R))`
+    - `curve`: a [`dockhomotopy.Curve`][] from `dh.track(..., solver=dh.NormalFlow(record=R))`
         (or the `TrackResult` holding it). One curve, not a batch.
     - `component`: an index into w, or a name from `names`; default none. `"t_f"` is drawn
         in seconds.
