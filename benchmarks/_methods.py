@@ -38,7 +38,7 @@ def dockhomotopy_track(
     counts = {k: v for k, v in result.counts().items() if v}
     return Outcome(
         label,
-        np.asarray(result.w),
+        np.asarray(result.value),
         max(first - warm, 0.0),
         warm,
         note=", ".join(f"{k}: {v}" for k, v in counts.items()),

@@ -45,7 +45,7 @@ t0 = time.perf_counter()
 r = jax.block_until_ready(dh.track_batch(problem.residual, anchors, args))
 warm = time.perf_counter() - t0
 print("RESULT " + json.dumps({"first_s": first, "warm_s": warm,
-                              "success": float(r.success.mean())}))
+                              "success": float(r.succeeded.mean())}))
 """
 
 

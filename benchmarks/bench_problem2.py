@@ -40,7 +40,7 @@ def run(example: str, num_anchors: int, seed: int, method: str) -> dict:
         problem, args, num_anchors=num_anchors, key=jax.random.PRNGKey(seed), **kwargs
     )
     seconds = time.perf_counter() - t0
-    num_jac = np.asarray(report.track.num_jac)
+    num_jac = np.asarray(report.track.stats["num_jac"])
     return {
         "example": example,
         "method": method,

@@ -68,7 +68,7 @@ def _measure(problem, args, num: int, repeats: int, seed: int = 0) -> dict:
     result, first, warm = timed(
         lambda: dh.track_batch(problem.residual, anchors, args), repeats=repeats
     )
-    ok, _, _ = verify(problem, args, np.asarray(result.w))
+    ok, _, _ = verify(problem, args, np.asarray(result.value))
     return {
         "anchors": num,
         "unknowns": problem.num_unknowns,
@@ -79,8 +79,8 @@ def _measure(problem, args, num: int, repeats: int, seed: int = 0) -> dict:
         "paths_per_s": num / warm,
         "verified": float(ok.mean()),
         "verified_per_s": float(ok.sum()) / warm,
-        "mean_jac": float(np.mean(np.asarray(result.num_jac))),
-        "max_jac": int(np.max(np.asarray(result.num_jac))),
+        "mean_jac": float(np.mean(np.asarray(result.stats["num_jac"]))),
+        "max_jac": int(np.max(np.asarray(result.stats["num_jac"]))),
     }
 
 

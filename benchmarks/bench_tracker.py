@@ -35,15 +35,15 @@ BOX = {5: 1.0, 50: 0.1}
 
 
 def run(sizes=(5, 50), batches=(1, 64, 1024, 8192)) -> list[dict]:
-    options = dh.NormalFlow(rtol=5e-5, atol=5e-5)
+    solver = dh.NormalFlow(rtol=5e-5, atol=5e-5)
     rows = []
     for n in sizes:
         for num in batches:
             box = BOX.get(n, 1.0)
             key = jax.random.PRNGKey(num)
             anchors = jax.random.uniform(key, (num, n), minval=-box, maxval=box)
-            result, first, warm = timed(lambda a=anchors: dh.track_batch(brown, a, options=options))
-            ok = np.asarray(result.success)
+            result, first, warm = timed(lambda a=anchors: dh.track_batch(brown, a, solver=solver))
+            ok = np.asarray(result.succeeded)
             rows.append(
                 {
                     "n": n,
@@ -54,7 +54,7 @@ def run(sizes=(5, 50), batches=(1, 64, 1024, 8192)) -> list[dict]:
                     "us_per_path": warm / num * 1e6,
                     "paths_per_s": num / warm,
                     "success": float(ok.mean()),
-                    "mean_jac": float(np.mean(np.asarray(result.num_jac))),
+                    "mean_jac": float(np.mean(np.asarray(result.stats["num_jac"]))),
                     "max_residual": float(np.max(np.asarray(result.residual)[ok]))
                     if ok.any()
                     else None,
