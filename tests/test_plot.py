@@ -244,8 +244,8 @@ def test_zero_curve_zooms_on_the_turning_stretches(tmp_path):
 def test_zero_curve_from_a_tracked_path(tmp_path):
     # A real recorded curve, of a small problem so that it compiles quickly.
     fn = lambda w, args: jnp.stack([w[0] ** 3 - 2.0 * w[0] + w[1], w[1] - 0.5])
-    result = dh.track(fn, jnp.array([0.3, -0.2]), options=dh.NormalFlow(record=200))
-    assert bool(result.success)
+    result = dh.track(fn, jnp.array([0.3, -0.2]), solver=dh.NormalFlow(record=200))
+    assert bool(result.succeeded)
     fig = plot.zero_curve(result)
     (line,) = fig.axes[0].get_lines()[:1]
     alpha = line.get_ydata()

@@ -76,19 +76,19 @@ def test_bound_code_when_the_root_is_outside_the_region():
     hom, far = _toy([10.0, -10.0])
     r = dh.track(None, jnp.array([0.2, 0.1]), far, homotopy=hom)
     assert dh.RESULTS[r.result] == dh.RESULTS[dh.RESULTS.at_bound]
-    assert not bool(r.success)
+    assert not bool(r.succeeded)
     # The answer is a verified zero of the bounded map, in the shell, not a root of F.
-    assert float(jnp.linalg.norm(hom.bounded_map(r.w, far))) <= 1e-10
-    sigma = float(hom.region.weight(r.w))
+    assert float(jnp.linalg.norm(hom.bounded_map(r.value, far))) <= 1e-10
+    sigma = float(hom.region.weight(r.value))
     assert 0 < sigma < 1
-    assert float(jnp.linalg.norm(r.w - far)) > 1.0
+    assert float(jnp.linalg.norm(r.value - far)) > 1.0
 
 
 def test_interior_root_is_successful():
     hom, near = _toy([0.5, -0.25])
     r = dh.track(None, jnp.array([0.2, 0.1]), near, homotopy=hom)
-    assert bool(r.success)
-    np.testing.assert_allclose(np.asarray(r.w), [0.5, -0.25], atol=1e-12)
+    assert bool(r.succeeded)
+    np.testing.assert_allclose(np.asarray(r.value), [0.5, -0.25], atol=1e-12)
 
 
 def test_region_log_coordinate_never_reaches_zero():
@@ -147,8 +147,10 @@ def test_problem1_default_is_the_papers_map_unchanged():
     report = dh.solve(problem, args, anchors=anchors, classify=False)
     assert report.homotopy == "fixed-point" and report.scaling is None
     direct = dh.track_batch(problem.residual, anchors, args)
-    np.testing.assert_array_equal(np.asarray(report.track.w), np.asarray(direct.w))
-    np.testing.assert_array_equal(np.asarray(report.track.num_jac), np.asarray(direct.num_jac))
+    np.testing.assert_array_equal(np.asarray(report.track.value), np.asarray(direct.value))
+    np.testing.assert_array_equal(
+        np.asarray(report.track.stats["num_jac"]), np.asarray(direct.stats["num_jac"])
+    )
     assert report.to_dict()["homotopy"] == "fixed-point"
 
 
@@ -157,11 +159,11 @@ def test_fixed_point_map_reproduces_the_example1_curves_of_before():
     # check (commit ee942b6): the same steps and Jacobians, and the same curves to rounding.
     problem, args = dh.example1()
     anchors = dh.draw_anchors(problem, 4, jax.random.PRNGKey(11))
-    r = dh.track_batch(problem.residual, anchors, args, options=dh.NormalFlow(record=200))
-    np.testing.assert_array_equal(np.asarray(r.num_steps), [14, 13, 13, 11])
-    np.testing.assert_array_equal(np.asarray(r.num_jac), [36, 39, 34, 30])
+    r = dh.track_batch(problem.residual, anchors, args, solver=dh.NormalFlow(record=200))
+    np.testing.assert_array_equal(np.asarray(r.stats["num_steps"]), [14, 13, 13, 11])
+    np.testing.assert_array_equal(np.asarray(r.stats["num_jac"]), [36, 39, 34, 30])
     np.testing.assert_allclose(
-        np.asarray(r.arclength),
+        np.asarray(r.stats["arclength"]),
         [4.482126729744691, 6.432228711488572, 4.893489817905703, 3.25518108587986],
         rtol=1e-10,
     )
@@ -170,7 +172,7 @@ def test_fixed_point_map_reproduces_the_example1_curves_of_before():
         [4.757301554550534, 3.8505981633299067, 4.431526789604046, 3.6988614903390657],
         rtol=1e-9,
     )
-    np.testing.assert_allclose(np.asarray(r.w)[:, -1], 0.9769463696466911, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(r.value)[:, -1], 0.9769463696466911, rtol=1e-12)
 
 
 @pytest.mark.slow
@@ -201,9 +203,9 @@ def test_bound_code_on_a_docking_with_no_root_within_the_horizon(example3):
     # bounded map (its fresh residual), not a root of F.
     plan = _plan(problem, args, "auto", "auto", bounds)
     bound = np.asarray(report.track.result_names()) == "at_bound"
-    w_scaled = plan.to_scaled(np.asarray(report.track.w)[bound])
+    w_scaled = plan.to_scaled(np.asarray(report.track.value)[bound])
     sigma = np.asarray(jax.vmap(plan.homotopy.region.weight)(w_scaled))
     assert np.all((sigma > 0) & (sigma < 1))
     assert np.all(np.asarray(report.track.residual)[bound] <= 1e-10)
-    f = np.asarray(jax.vmap(problem.residual, (0, None))(report.track.w[bound], args))
+    f = np.asarray(jax.vmap(problem.residual, (0, None))(report.track.value[bound], args))
     assert np.all(np.linalg.norm(f, axis=1) > 1e-6)

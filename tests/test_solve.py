@@ -124,9 +124,9 @@ def test_deterministic_for_a_key():
     p = BrownProblem()
     a = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(3), classify=False)
     b = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(3), classify=False)
-    np.testing.assert_array_equal(np.asarray(a.track.w), np.asarray(b.track.w))
+    np.testing.assert_array_equal(np.asarray(a.track.value), np.asarray(b.track.value))
     c = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(4), classify=False)
-    assert not np.array_equal(np.asarray(a.track.w), np.asarray(c.track.w))
+    assert not np.array_equal(np.asarray(a.track.value), np.asarray(c.track.value))
 
 
 def test_failed_verification_is_a_failure():
@@ -136,7 +136,7 @@ def test_failed_verification_is_a_failure():
     # tolerance, and only such exact landings may count as reached.)
     report = dh.solve(p, brown_args(), num_anchors=8, residual_tol=1e-300, classify=False)
     assert all(s.residual == 0.0 for s in report.solutions)
-    successes = int(np.sum(np.asarray(report.track.success)))
+    successes = int(np.sum(np.asarray(report.track.succeeded)))
     assert report.results["unverified"] + report.reached == successes
     assert report.results["unverified"] >= 6
     assert sum(report.results.values()) == 8
@@ -252,8 +252,10 @@ def test_sweep_table(tmp_path):
     best = table.best()
     assert len(best) == 2
     # Continuation: the c = 0 root (1, ..., 1) seeded the c = 0.1 run.
-    assert table.reports[1].track.w.shape == (8, 5)
-    np.testing.assert_allclose(np.asarray(table.reports[1].track.w[0]), best[1]["qf_0"], atol=0.5)
+    assert table.reports[1].track.value.shape == (8, 5)
+    np.testing.assert_allclose(
+        np.asarray(table.reports[1].track.value[0]), best[1]["qf_0"], atol=0.5
+    )
     csv_path = table.to_csv(tmp_path / "sweep.csv")
     header = csv_path.read_text().splitlines()[0].split(",")
     assert header[:4] == ["c", "rank", "tf", "cost"]
@@ -355,24 +357,24 @@ def test_split_over_two_host_devices_matches_one():
         anchors = jax.random.uniform(jax.random.PRNGKey(5), (11, 5), minval=-1, maxval=1)
         two = dh.track_batch(brown, anchors)
         one = dh.track_batch(brown, anchors, devices=jax.devices()[:1])
-        assert np.array_equal(np.asarray(two.success), np.asarray(one.success))
+        assert np.array_equal(np.asarray(two.succeeded), np.asarray(one.succeeded))
         assert list(two.result_names()) == list(one.result_names())
-        assert np.max(np.abs(np.asarray(two.w) - np.asarray(one.w))) < 1e-12
-        assert np.array_equal(np.asarray(two.num_jac), np.asarray(one.num_jac))
+        assert np.max(np.abs(np.asarray(two.value) - np.asarray(one.value))) < 1e-12
+        assert np.array_equal(np.asarray(two.stats["num_jac"]), np.asarray(one.stats["num_jac"]))
         # Under jit the split is a shard_map of single pools: the same answers.
         jitted = jax.jit(lambda a: dh.track_batch(brown, a))(anchors)
-        assert np.max(np.abs(np.asarray(jitted.w) - np.asarray(one.w))) < 1e-12
+        assert np.max(np.abs(np.asarray(jitted.value) - np.asarray(one.value))) < 1e-12
         # Several hundred lanes per device, concurrently (jaxlib's LAPACK deadlocked here).
         many = jax.random.uniform(jax.random.PRNGKey(6), (600, 5), minval=-1, maxval=1)
         both = dh.track_batch(brown, many)
-        assert int(np.sum(np.asarray(both.success))) == 600
+        assert int(np.sum(np.asarray(both.succeeded))) == 600
         try:
-            dh.track_batch(brown, anchors, options=dh.NormalFlow(linear_solver="lu"))
+            dh.track_batch(brown, anchors, solver=dh.NormalFlow(linear_solver=dh.LU()))
         except ValueError as e:
-            assert "gauss" in str(e) and "CPU devices" in str(e), e
+            assert "GaussJordan()" in str(e) and "CPU devices" in str(e), e
         else:
             raise AssertionError("LAPACK over two CPU devices was not refused")
-        print("OK", int(np.sum(np.asarray(two.success))))
+        print("OK", int(np.sum(np.asarray(two.succeeded))))
         """
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
@@ -404,7 +406,7 @@ def test_gradients_of_a_solution_by_implicit_function_theorem(example1_report):
     @jax.jit
     def tf_and_cost(p):
         a = args_of(p)
-        w = dh.track(problem.residual, w0, a).w
+        w = dh.track(problem.residual, w0, a).value
         return jnp.stack([w[-1], cost(w, a)])
 
     p0 = {"beta": args["r0"][2], "v": args["v"], "L": args["link_lengths"]}

@@ -101,9 +101,9 @@ def example1_tracked():
 def test_example1_tracker_reaches_alpha_one(example1_tracked, beta, t_f):
     problem, out = example1_tracked
     args, result = out[beta]
-    success = np.asarray(result.success)
+    success = np.asarray(result.succeeded)
     assert success.mean() >= 0.99
-    ws = jnp.asarray(np.asarray(result.w)[success])
+    ws = jnp.asarray(np.asarray(result.value)[success])
     residuals = np.linalg.norm(np.asarray(jax.vmap(problem.residual, (0, None))(ws, args)), axis=1)
     assert np.all(residuals <= 1e-10)
     costs = np.asarray(jax.vmap(problem.cost, (0, None))(ws, args))
