@@ -390,7 +390,7 @@ def reproduce(
     log(f"dockhomotopy reproduce: {num} anchors per case, seed {seed}")
     for stage, case in enumerate(cases.values(), start=1):
         log(f"[{stage}/{STAGES}] {case.paper.label}")
-        kwargs = {"options": record} if case.paper is _paper.EXAMPLE3 else {}
+        kwargs = {"solver": record} if case.paper is _paper.EXAMPLE3 else {}
         case.report, case.anchors, case.seconds = timed_solve(
             case.paper.label,
             case.problem,

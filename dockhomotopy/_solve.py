@@ -15,6 +15,7 @@ from jaxtyping import PyTree
 from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate
 from ._files import json_text
 from ._homotopy._batch import track_batch
+from ._homotopy._deprecated import warn_once
 from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
@@ -207,7 +208,8 @@ def solve(
     key=None,
     anchor_box=None,
     anchors=None,
-    options: NormalFlow | dict | None = None,
+    solver: AbstractTracker | None = None,
+    options: dict | None = None,
     residual_tol: float = RESIDUAL_TOL,
     classify: bool = True,
     width: int = 64,
@@ -233,11 +235,12 @@ def solve(
         [0.5, 3]).
     - `anchors`: an explicit `(N, num_unknowns)` array of anchors (unscaled units) instead
         of a draw.
-    - `options`: the tracker, a `NormalFlow` (or a dict of its fields), given to
-        `track_batch` as its `solver=`; a dict of only per-call settings ("max_steps",
-        "record") is given as `track_batch`'s `options=`, on `NormalFlow()`. Default
+    - `solver`: the tracker (e.g. `NormalFlow(...)`), as for `track_batch`. Default
         `NormalFlow()` for the fixed-point map, and `BOUNDED_OPTIONS` (tighter tolerances,
         two restarts, a larger step budget: bounded curves are long) for the bounded one.
+    - `options`: per-call settings for `track_batch` ("max_steps", "record"). A tracker or
+        a dict of its fields given here (the older spelling) is taken as `solver`, with a
+        `DeprecationWarning`.
     - `homotopy`: "fixed-point" (the paper's eq. 24, exactly), "bounded"
         (`BoundedHomotopy` on `bounds`: curves stay bounded by construction, answers with
         a bound active get the code `at_bound`), or "auto": the problem's
@@ -258,8 +261,9 @@ def solve(
     """
     problem = as_problem(problem)
     plan = _plan(problem, args, homotopy, scaling, bounds)
-    if options is None:
-        options = BOUNDED_OPTIONS if plan.name == "bounded" else None
+    solver, per_call = _tracker(solver, options)
+    if solver is None and plan.name == "bounded":
+        solver = BOUNDED_OPTIONS
     if anchors is None:
         if not (isinstance(num_anchors, int) and num_anchors >= 1):
             raise ValueError(f"num_anchors must be an integer >= 1, got {num_anchors!r}")
@@ -267,7 +271,6 @@ def solve(
         anchors = _draw(problem, plan, num_anchors, key, anchor_box)
     else:
         anchors = plan.to_scaled(anchors)
-    solver, per_call = _tracker(options)
     r = track_batch(
         None,
         anchors,
@@ -316,16 +319,24 @@ BOUNDED_OPTIONS = NormalFlow(rtol=1e-5, atol=1e-5, restarts=2, max_steps=4000)
 """The default tracking options of the bounded homotopy (see `solve`)."""
 
 
-def _tracker(options) -> tuple[AbstractTracker | None, dict | None]:
-    # `solve`'s `options` as `track_batch`'s `(solver, options)`: a tracker, or a dict of
-    # NormalFlow's fields, is the solver; a dict of per-call settings only stays `options`
-    # (on the default tracker), as `track_batch` reads it. Anything else goes on as
-    # `options`, for `track_batch` to refuse with its own message.
-    if isinstance(options, AbstractTracker):
-        return options, None
-    if isinstance(options, dict) and not set(options) <= set(PER_CALL_OPTIONS):
-        return NormalFlow(**options), None
-    return None, options
+def _tracker(solver, options) -> tuple[AbstractTracker | None, dict | None]:
+    # `solve`'s `(solver, options)` for `track_batch`. The older spelling passed the
+    # tracker, or a dict of NormalFlow's fields, as `options`: taken as the solver, with a
+    # warning. Anything else is passed on for `track_batch` to refuse with its own message.
+    old = isinstance(options, AbstractTracker) or (
+        isinstance(options, dict) and not set(options) <= set(PER_CALL_OPTIONS)
+    )
+    if not old:
+        return solver, options
+    if solver is not None:
+        raise ValueError("solve: give the tracker as `solver=` only, not also as `options=`")
+    warn_once(
+        "solve-options",
+        "dh.solve(options=<tracker>) is deprecated: pass the tracker as `solver=`; "
+        "`options=` now holds only per-call settings (max_steps, record)",
+        stacklevel=4,
+    )
+    return (options if isinstance(options, AbstractTracker) else NormalFlow(**options)), None
 
 
 def _draw(problem, plan, num_anchors, key, anchor_box):

@@ -106,7 +106,7 @@ def test_bounded_curve_on_example3_stays_bounded_and_ends_verified(example3):
     key = jax.random.PRNGKey(0)
     anchors = dh.solve_anchors(problem, args, 8, key)[jnp.array([0, 4])]
     options = dh.NormalFlow(rtol=1e-5, atol=1e-5, restarts=2, max_steps=4000, record=4000)
-    report = dh.solve(problem, args, anchors=anchors, options=options, classify=False)
+    report = dh.solve(problem, args, anchors=anchors, solver=options, classify=False)
     assert report.homotopy == "bounded" and report.scaling is not None
     assert report.reached + report.at_bound == 2
     codes = set(report.track.result_names())

@@ -425,3 +425,20 @@ def test_gradients_of_a_solution_by_implicit_function_theorem(example1_report):
         fd = (shifted(h) - shifted(-h)) / (2 * h)
         ad = np.asarray(jac[name] if idx is None else jac[name][:, idx])
         np.testing.assert_allclose(ad, fd, rtol=1e-6, atol=1e-9, err_msg=f"d/d{name}[{idx}]")
+
+
+def test_solve_takes_the_tracker_as_solver_and_the_old_options_spelling_warns():
+    # No tracking: what `solve` hands to `track_batch` for each spelling.
+    from dockhomotopy._homotopy import _deprecated
+    from dockhomotopy._solve import _tracker
+
+    tracker = dh.NormalFlow(rtol=1e-6)
+    assert _tracker(tracker, {"max_steps": 50}) == (tracker, {"max_steps": 50})
+    assert _tracker(None, None) == (None, None)
+    _deprecated.WARNED.discard("solve-options")
+    with pytest.warns(DeprecationWarning, match="solver="):
+        assert _tracker(None, tracker) == (tracker, None)
+    solver, per_call = _tracker(None, {"rtol": 1e-6})
+    assert solver == tracker and per_call is None
+    with pytest.raises(ValueError, match="only"):
+        _tracker(tracker, tracker)
