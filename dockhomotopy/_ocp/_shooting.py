@@ -135,13 +135,7 @@ class Shooting(eqx.Module):
         Lagrangian (the implicit function theorem's derivatives in `args`) fall back to
         plain forward mode.
 
-        **Arguments:**
-
-        - `euler_lagrange`: the equations of the extremals.
-        - `c0`: the initial configuration C₀, shape `(n,)`.
-        - `qdot0`: the initial velocity q̇(0), shape `(n,)`.
-        - `t_f`: the final time (any real number).
-        - `args`: passed to φ.
+        **Arguments:** as for `flow` (`c0` and `qdot0` of shape `(n,)`).
 
         **Returns:**
 
