@@ -4,10 +4,9 @@ executed, they show their figures as images and print no warnings."""
 import re
 from pathlib import Path
 
+import nbclient
+import nbformat  # in the test extra: a missing one is an error, not a skip
 import pytest
-
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
