@@ -50,6 +50,7 @@ def test_figures_show_in_jupyter():
     # IPython's PNG formatter is what a notebook calls for a cell's value; a bare Figure
     # without pyplot gives it nothing (the "<Figure size ...>" text of a fresh kernel).
     from IPython.core import formatters  # ipykernel, in the test extra, brings IPython
+
     png = formatters.PNGFormatter()
     assert png(Figure()) is None
     fig = plot.zero_curve(_curve([0.0, 0.5, 1.0]))
