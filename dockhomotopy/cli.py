@@ -167,6 +167,8 @@ def _run_solve(ns) -> int:
     if ns.plot is not None:
         check_writable(ns.plot, "--plot")
         _plot_module("--plot")
+    if ns.animate is not None:
+        _plot_module("--animate").check_animation_path(ns.animate, "--animate")
     problem, args, label = _example(ns.example, ns.beta)
     check_solve_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
@@ -184,6 +186,13 @@ def _run_solve(ns) -> int:
         fig = plot.robot_snapshots(problem, report.best.w, args)
         _save_figure(fig, ns.plot)
         _log(f"wrote {ns.plot}")
+    if ns.animate is not None:
+        if report.best is None:
+            raise ValueError("no solution to animate: no anchor reached one (try more --anchors)")
+        from . import plot
+
+        plot.animate(problem, report.best.w, args, ns.animate)
+        _log(f"wrote {ns.animate}")
     return 0
 
 
@@ -274,7 +283,7 @@ def _draw_figures(report: dh.ReproduceReport, out: Path, plot) -> list[Path]:
         files.append(path)
     zero = report.zero_curve
     if zero["reached"]:
-        shape = f"alpha turns back {zero['alpha_turns']} times on the way to alpha = 1"
+        shape = f"α turns back {zero['alpha_turns']} times on the way to α = 1"
     else:
         shape = f"no anchor reached a solution; the longest curve, ended by {zero['result']}"
     title = (
@@ -287,13 +296,20 @@ def _draw_figures(report: dh.ReproduceReport, out: Path, plot) -> list[Path]:
     return files + [path]
 
 
+def _animation_name(figure_filename: str) -> str:
+    # fig3_example1_beta45.png -> docking_example1_beta45.gif
+    stem = Path(figure_filename).stem
+    return "docking_" + stem.split("_", 1)[-1] + ".gif"
+
+
 def _run_reproduce(ns) -> int:
     plot = _plot_module("reproduce (its figures)")
     out = Path(ns.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: is a file, not a directory")
     names = ["results.json", "results.md", *(c.filename for c in _paper.CASES)]
-    for name in names + [_paper.ZERO_CURVE_FILENAME]:
+    animations = [_animation_name(c.filename) for c in _paper.CASES] if ns.animate else []
+    for name in names + [_paper.ZERO_CURVE_FILENAME] + animations:
         check_writable(out / name, "--out")
     num = ns.anchors if ns.anchors is not None else (QUICK_ANCHORS if ns.quick else DEFAULT_ANCHORS)
     report = dh.reproduce(num, seed=ns.seed, quick=ns.quick, log=_log)
@@ -301,6 +317,12 @@ def _run_reproduce(ns) -> int:
     _log(f"[6/{STAGES}] figures")
     start = time.perf_counter()
     files = _draw_figures(report, out, plot)
+    if ns.animate:
+        for case in report.cases.values():
+            if case.report.best is not None:
+                path = out / _animation_name(case.paper.filename)
+                plot.animate(case.problem, case.report.best.w, case.args, path)
+                files.append(path)
     _log(f"  done ({time.perf_counter() - start:.1f} s)")
     print(report.text())
     write_text(out / "results.md", report.markdown([p.name for p in files]))
@@ -342,6 +364,11 @@ def _add_reproduce(p) -> None:
         help=f"a smoke test: {QUICK_ANCHORS} anchors per case (unless --anchors is "
         "given); the answers may miss solutions",
     )
+    p.add_argument(
+        "--animate",
+        action="store_true",
+        help="also write each case's lowest-cost docking as a GIF (docking_<case>.gif)",
+    )
 
 
 def _add_solve(p) -> None:
@@ -374,6 +401,13 @@ def _add_solve(p) -> None:
         metavar="PNG",
         default=None,
         help="also draw the lowest-cost motion (robot snapshots) to this PNG file",
+    )
+    p.add_argument(
+        "--animate",
+        metavar="GIF",
+        default=None,
+        help="also write the lowest-cost docking as an animation to this .gif (or .mp4, "
+        "with ffmpeg)",
     )
 
 

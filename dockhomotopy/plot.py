@@ -44,6 +44,7 @@ __all__ = [
     "solution_histogram",
     "sweep_plot",
     "animate",
+    "check_animation_path",
 ]
 
 
@@ -566,6 +567,30 @@ def sweep_plot(table, ax: Axes | None = None, *, xlabel: str | None = None) -> F
 _WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
 
 
+def check_animation_path(path, what: str = "animate") -> str:
+    """Checks, before any work, that `animate` can write `path`.
+
+    **Arguments:**
+
+    - `path`: the file, ending in `.gif` or `.mp4`.
+    - `what`: how an error names the caller (e.g. a command-line flag).
+
+    **Returns:**
+
+    The Matplotlib writer `animate` will use ("pillow" or "ffmpeg"). Raises a one-line
+    `ValueError` for another suffix, an `.mp4` without ffmpeg on the PATH, or a path that
+    cannot be written.
+    """
+    path = Path(path)
+    writer = _WRITERS.get(path.suffix.lower())
+    if writer is None:
+        raise ValueError(f"{what}: {path} must end in .gif or .mp4")
+    if writer == "ffmpeg" and not animation.writers.is_available("ffmpeg"):
+        raise ValueError(f"{what}: {path}: an MP4 needs ffmpeg on the PATH; write a .gif instead")
+    check_writable(path, what)
+    return writer
+
+
 def animate(
     problem,
     w,
@@ -606,11 +631,7 @@ def animate(
     `.mp4`, an `.mp4` without ffmpeg, a path that cannot be written, or bad counts.
     """
     path = Path(path)
-    writer = _WRITERS.get(path.suffix.lower())
-    if writer is None:
-        raise ValueError(f"animate: {path} must end in .gif or .mp4")
-    if writer == "ffmpeg" and not animation.writers.is_available("ffmpeg"):
-        raise ValueError(f"animate: {path}: an MP4 needs ffmpeg on the PATH; write a .gif instead")
+    writer = check_animation_path(path)
     for name, value, least in (("frames", frames, 2), ("fps", fps, 1), ("dpi", dpi, 1)):
         if int(value) != value or value < least:
             raise ValueError(f"animate: {name} must be an integer >= {least}, got {value}")

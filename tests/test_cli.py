@@ -79,11 +79,16 @@ def test_solve_beta_and_text_output(solve_json):
     assert f"{payload['reached']}/{payload['anchors']}" in text.splitlines()[1]
 
 
-def test_solve_writes_a_plot(solve_json, tmp_path):
-    path = tmp_path / "best.png"
-    code, _, err = run(["solve", "--example", "1", "--anchors", "8", "--json", "--plot", str(path)])
+def test_solve_writes_a_plot_and_an_animation(solve_json, tmp_path):
+    from PIL import Image
+
+    path, gif = tmp_path / "best.png", tmp_path / "docking.gif"
+    argv = ["solve", "--example", "1", "--anchors", "8", "--json", "--plot", str(path)]
+    code, _, err = run(argv + ["--animate", str(gif)])
     assert code == 0, err
     assert path.stat().st_size > MIN_PNG_BYTES
+    with Image.open(gif) as image:
+        assert image.format == "GIF" and image.n_frames == 60
 
 
 @pytest.mark.parametrize(
@@ -115,6 +120,8 @@ def test_solve_writes_a_plot(solve_json, tmp_path):
         (["reproduce", "--out", "d", "--seed", "x"], "integer seed"),
         (["sweep", "--beta", "0:10:5", "--out", "/proc/x.csv"], "cannot write in /proc"),
         (["solve", "--example", "1", "--plot", "/proc/best.png"], "--plot /proc/best.png"),
+        (["solve", "--example", "1", "--animate", "a.png"], "must end in .gif or .mp4"),
+        (["solve", "--example", "1", "--animate", "/proc/a.gif"], "--animate"),
         # 10^8 anchors allocated 10.8 GB, then died with RESOURCE_EXHAUSTED.
         (["solve", "--example", "1", "--anchors", str(10**12)], "memory available"),
         (["sweep", "--beta", "0:10:5", "--out", "x.csv", "--anchors", str(10**12)], "memory"),
@@ -135,8 +142,8 @@ def test_bad_arguments(argv, message, tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     "command, options",
     [
-        ("reproduce", ["--out", "--anchors", "--seed", "--quick"]),
-        ("solve", ["--example", "--beta", "--anchors", "--seed", "--json", "--plot"]),
+        ("reproduce", ["--out", "--anchors", "--seed", "--quick", "--animate"]),
+        ("solve", ["--example", "--beta", "--anchors", "--seed", "--json", "--plot", "--animate"]),
         ("sweep", ["--beta", "--anchors", "--seed", "--continuation", "--out", "--plot"]),
     ],
 )
@@ -201,6 +208,11 @@ def test_sweep_writes_csv_and_json(solve_json, tmp_path):
         (lambda d: (d / "p.png").mkdir(), ["solve", "--example", "1", "--plot", "p.png"], "p.png"),
         (lambda d: (d / "r").write_text(""), ["reproduce", "--out", "r"], "is a file"),
         (lambda d: (d / "r" / "results.md").mkdir(parents=True), ["reproduce", "--out", "r"], "md"),
+        (
+            lambda d: (d / "r" / "docking_example2.gif").mkdir(parents=True),
+            ["reproduce", "--out", "r", "--animate"],
+            "docking_example2.gif",
+        ),
     ],
 )
 def test_unwritable_outputs_fail_before_any_work(setup, argv, message, tmp_path, monkeypatch):
