@@ -15,6 +15,15 @@ RESIDUAL_TOL = 1e-10
 SAME_ROOT_RTOL = 1e-6
 
 
+def residual_text(norm: float) -> str:
+    """A residual norm as printed in tables: the measured value to two digits, or
+    "< 1e-16" below 1e-16 (where float64 rounding decides, and an exact 0.0 says nothing
+    more)."""
+    if norm != norm:
+        return "nan"
+    return "< 1e-16" if norm < 1e-16 else f"{norm:.1e}"
+
+
 @dataclasses.dataclass
 class Solution:
     """One distinct root of the residual, i.e. one extremal motion.

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
 
-from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate
+from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate, residual_text
 from ._files import json_text
 from ._homotopy._batch import track_batch
 from ._homotopy._deprecated import warn_once
@@ -106,8 +106,8 @@ class SolveReport:
         for i, s in enumerate(self.solutions):
             rel = ", ".join(f"{r} of #{j}" for j, r in s.related)
             lines.append(
-                f"{i:>3} {s.t_f:>10.6f} {s.cost:>12.6f} {s.count:>6d} {s.residual:>10.1e}  "
-                f"{s.kind}" + (f" ({rel})" if rel else "")
+                f"{i:>3} {s.t_f:>10.6f} {s.cost:>12.6f} {s.count:>6d} "
+                f"{residual_text(s.residual):>10}  {s.kind}" + (f" ({rel})" if rel else "")
             )
         return "\n".join(lines)
 

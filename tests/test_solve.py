@@ -442,3 +442,13 @@ def test_solve_takes_the_tracker_as_solver_and_the_old_options_spelling_warns():
     assert solver == tracker and per_call is None
     with pytest.raises(ValueError, match="only"):
         _tracker(tracker, tracker)
+
+
+def test_residuals_print_as_measured_or_below_1e16():
+    from dockhomotopy._analysis import residual_text
+
+    assert residual_text(0.0) == "< 1e-16"
+    assert residual_text(3e-17) == "< 1e-16"
+    assert residual_text(4.44e-16) == "4.4e-16"
+    assert residual_text(2.5e-11) == "2.5e-11"
+    assert residual_text(float("nan")) == "nan"
