@@ -174,7 +174,15 @@ def _run_solve(ns) -> int:
     key = jax.random.PRNGKey(ns.seed)
     report, _, _ = timed_solve(label, problem, args, ns.anchors, key, _log)
     if ns.json:
-        print(report.to_json())
+        meta = {
+            "command": "solve",
+            "version": dh.__version__,
+            "example": ns.example,
+            "beta_deg": (45.0 if ns.beta is None else ns.beta) if ns.example == 1 else None,
+            "seed": ns.seed,
+            "unknown_names": list(problem.unknown_names),
+        }
+        print(json_text({"meta": meta} | report.to_dict()))
     else:
         print(label)
         print(report.summary())

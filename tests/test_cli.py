@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+import dockhomotopy as dh
 from dockhomotopy import _paper, cli
 
 MIN_PNG_BYTES = 5_000
@@ -40,6 +41,12 @@ def test_solve_json(solve_json):
     assert {"anchors", "reached", "results", "solutions"} <= payload.keys()
     assert payload["anchors"] == 8
     assert 1 <= payload["reached"] <= 8
+    # What ran: the same names results.json uses (version, seed), and the unknowns' names.
+    meta = payload["meta"]
+    assert meta["command"] == "solve" and meta["example"] == 1 and meta["beta_deg"] == 45.0
+    assert meta["version"] == dh.__version__ and meta["seed"] == 0
+    assert meta["unknown_names"] == dh.example1()[0].unknown_names
+    assert payload["homotopy"] == "fixed-point"
     # Every anchor ends with exactly one outcome.
     assert sum(payload["results"].values()) == 8
     assert payload["results"]["successful"] == payload["reached"]
