@@ -12,10 +12,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
 
-from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate
+from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate, residual_text
 from ._cache import setup as _setup_compile_cache
 from ._files import json_text
 from ._homotopy._batch import track_batch
+from ._homotopy._deprecated import warn_once
+from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
@@ -41,7 +43,7 @@ class SolveReport:
         "nonphysical" (a root the problem does not admit, e.g. t_f <= 0). Counts add up to
         `anchors`.
     - `solutions`: the distinct solutions, sorted by cost.
-    - `track`: the raw batched `TrackResult` (its `w` in the units of the unscaled problem).
+    - `track`: the raw batched `TrackResult` (its `value` in the units of the unscaled problem).
     - `homotopy`: which map was tracked: "fixed-point" (the paper's eq. 24) or "bounded"
         (`BoundedHomotopy` on the problem's `Bounds`).
     - `scaling`: the `Scaling` the tracker worked in (None: unscaled).
@@ -105,8 +107,8 @@ class SolveReport:
         for i, s in enumerate(self.solutions):
             rel = ", ".join(f"{r} of #{j}" for j, r in s.related)
             lines.append(
-                f"{i:>3} {s.t_f:>10.6f} {s.cost:>12.6f} {s.count:>6d} {s.residual:>10.1e}  "
-                f"{s.kind}" + (f" ({rel})" if rel else "")
+                f"{i:>3} {s.t_f:>10.6f} {s.cost:>12.6f} {s.count:>6d} "
+                f"{residual_text(s.residual):>10}  {s.kind}" + (f" ({rel})" if rel else "")
             )
         return "\n".join(lines)
 
@@ -207,7 +209,8 @@ def solve(
     key=None,
     anchor_box=None,
     anchors=None,
-    options: NormalFlow | dict | None = None,
+    solver: AbstractTracker | None = None,
+    options: dict | None = None,
     residual_tol: float = RESIDUAL_TOL,
     classify: bool = True,
     width: int = 64,
@@ -233,9 +236,12 @@ def solve(
         [0.5, 3]).
     - `anchors`: an explicit `(N, num_unknowns)` array of anchors (unscaled units) instead
         of a draw.
-    - `options`: tracking options (`NormalFlow`); default `NormalFlow()` for the
-        fixed-point map, and `BOUNDED_OPTIONS` (tighter tolerances, two restarts, a larger
-        step budget: bounded curves are long) for the bounded one.
+    - `solver`: the tracker (e.g. `NormalFlow(...)`), as for `track_batch`. Default
+        `NormalFlow()` for the fixed-point map, and `BOUNDED_OPTIONS` (tighter tolerances,
+        two restarts, a larger step budget: bounded curves are long) for the bounded one.
+    - `options`: per-call settings for `track_batch` ("max_steps", "record"). A tracker or
+        a dict of its fields given here (the older spelling) is taken as `solver`, with a
+        `DeprecationWarning`.
     - `homotopy`: "fixed-point" (the paper's eq. 24, exactly), "bounded"
         (`BoundedHomotopy` on `bounds`: curves stay bounded by construction, answers with
         a bound active get the code `at_bound`), or "auto": the problem's
@@ -257,8 +263,9 @@ def solve(
     _setup_compile_cache()  # once per process: see `use_compile_cache`
     problem = as_problem(problem)
     plan = _plan(problem, args, homotopy, scaling, bounds)
-    if options is None:
-        options = BOUNDED_OPTIONS if plan.name == "bounded" else None
+    solver, per_call = _tracker(solver, options)
+    if solver is None and plan.name == "bounded":
+        solver = BOUNDED_OPTIONS
     if anchors is None:
         if not (isinstance(num_anchors, int) and num_anchors >= 1):
             raise ValueError(f"num_anchors must be an integer >= 1, got {num_anchors!r}")
@@ -270,20 +277,21 @@ def solve(
         None,
         anchors,
         plan.args,
-        options=options,
+        solver=solver,
+        options=per_call,
         width=width,
         devices=devices,
         homotopy=plan.homotopy,
     )
-    r = eqx.tree_at(lambda t: t.w, r, plan.from_scaled(r.w))
+    r = eqx.tree_at(lambda t: t.value, r, plan.from_scaled(r.value))
     if r.curve is not None and plan.scaling is not None:
         y = r.curve.y
         y = jnp.concatenate([y[..., :1], plan.from_scaled(y[..., 1:])], axis=-1)
         r = eqx.tree_at(lambda t: t.curve.y, r, y)
-    norms, verdict = _verify(problem, r.w, args)
+    norms, verdict = _verify(problem, r.value, args)
     norms = np.asarray(norms)
-    success = np.asarray(r.success)
-    finite = np.isfinite(norms) & np.all(np.isfinite(np.asarray(r.w)), axis=1)
+    success = np.asarray(r.succeeded)
+    finite = np.isfinite(norms) & np.all(np.isfinite(np.asarray(r.value)), axis=1)
     root = success & finite & (norms <= residual_tol)
     verified = root & np.asarray(verdict.admissible)
 
@@ -292,7 +300,7 @@ def solve(
     results["unverified"] = int((success & ~root).sum())
     results["nonphysical"] = int((root & ~verified).sum())
 
-    solutions = _distinct_solutions(np.asarray(r.w), verified, norms, verdict)
+    solutions = _distinct_solutions(np.asarray(r.value), verified, norms, verdict)
     if classify:
         _classify(problem, solutions, args)
     relate(solutions, problem.angles)
@@ -311,6 +319,26 @@ def solve(
 
 BOUNDED_OPTIONS = NormalFlow(rtol=1e-5, atol=1e-5, restarts=2, max_steps=4000)
 """The default tracking options of the bounded homotopy (see `solve`)."""
+
+
+def _tracker(solver, options) -> tuple[AbstractTracker | None, dict | None]:
+    # `solve`'s `(solver, options)` for `track_batch`. The older spelling passed the
+    # tracker, or a dict of NormalFlow's fields, as `options`: taken as the solver, with a
+    # warning. Anything else is passed on for `track_batch` to refuse with its own message.
+    old = isinstance(options, AbstractTracker) or (
+        isinstance(options, dict) and not set(options) <= set(PER_CALL_OPTIONS)
+    )
+    if not old:
+        return solver, options
+    if solver is not None:
+        raise ValueError("solve: give the tracker as `solver=` only, not also as `options=`")
+    warn_once(
+        "solve-options",
+        "dh.solve(options=<tracker>) is deprecated: pass the tracker as `solver=`; "
+        "`options=` now holds only per-call settings (max_steps, record)",
+        stacklevel=4,
+    )
+    return (options if isinstance(options, AbstractTracker) else NormalFlow(**options)), None
 
 
 def _draw(problem, plan, num_anchors, key, anchor_box):

@@ -37,7 +37,7 @@ CHILD = textwrap.dedent(
         def residual(self, w, args):
             return jnp.stack([w[0] * jnp.cos(w[1]), w[0] * jnp.sin(w[1])]) - args
 
-    problem, args, options = Polar(), jnp.array([1.0, 1.0]), dh.NormalFlow(max_steps=3)
+    problem, args, solver = Polar(), jnp.array([1.0, 1.0]), dh.NormalFlow(max_steps=3)
     counts = {"hits": 0, "requests": 0}
     events = {
         "/jax/compilation_cache/cache_hits": "hits",
@@ -51,7 +51,7 @@ CHILD = textwrap.dedent(
     monitoring.register_event_listener(listen)
     results = None
     if sys.argv[1] == "solve":
-        report = dh.solve(problem, args, num_anchors=8, classify=False, width=8, options=options)
+        report = dh.solve(problem, args, num_anchors=8, classify=False, width=8, solver=solver)
         results = report.results
     else:
         try:
