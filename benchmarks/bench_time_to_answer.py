@@ -186,8 +186,14 @@ def measure(example: int, num: int, repeats: int, work: Path) -> list[dict]:
 
     seconds, out, load = _timed(cli, _env(cache))
     files = sum(1 for p in cache.iterdir() if not p.name.startswith("."))
-    row("cli-empty-cache", seconds, json.loads(out)["reached"], [seconds], [load],
-        f"{files} programs stored")
+    row(
+        "cli-empty-cache",
+        seconds,
+        json.loads(out)["reached"],
+        [seconds],
+        [load],
+        f"{files} programs stored",
+    )
     (seconds, out, _), runs, loads = _best(cli, _env(cache), repeats)
     row("cli-warm-cache", seconds, json.loads(out)["reached"], runs, loads)
     script = [sys.executable, "-c", SCRIPT, str(example), str(num)]
@@ -217,8 +223,10 @@ def programs(example: int, num: int, work: Path) -> dict:
         rows = json.loads(stdout.strip().splitlines()[-1])
         totals = {k: sum(r[k] for r in rows.values()) for k in ("trace_s", "lower_s", "compile_s")}
         out[state] = {"wall_s": seconds, "load": load, "totals": totals, "programs": rows}
-        _log(f"example {example}, {num} anchors, {state}: {seconds:.1f} s; " + ", ".join(
-            f"{k} {v:.2f}" for k, v in totals.items()))
+        _log(
+            f"example {example}, {num} anchors, {state}: {seconds:.1f} s; "
+            + ", ".join(f"{k} {v:.2f}" for k, v in totals.items())
+        )
     return out
 
 
@@ -283,8 +291,12 @@ def main(argv=None):
                 for e in opts.examples
                 for n in opts.anchors
             }
-        payload = {"benchmark": "first_call_programs", "command": " ".join(sys.argv),
-                   "load_average_before": list(os.getloadavg()), "cases": cases}
+        payload = {
+            "benchmark": "first_call_programs",
+            "command": " ".join(sys.argv),
+            "load_average_before": list(os.getloadavg()),
+            "cases": cases,
+        }
         path = write_json("first_call_programs", payload)
         for name, case in cases.items():
             for state, run in case.items():
@@ -318,8 +330,10 @@ def main(argv=None):
         "wall_s": time.perf_counter() - t0,
     }
     path = write_json("time_to_answer_quick" if opts.quick else "time_to_answer", payload)
-    print(f"`import jax`: {floor['import_jax']['seconds']:.2f} s, `import dockhomotopy`: "
-          f"{floor['import_dockhomotopy']['seconds']:.2f} s\n")
+    print(
+        f"`import jax`: {floor['import_jax']['seconds']:.2f} s, `import dockhomotopy`: "
+        f"{floor['import_dockhomotopy']['seconds']:.2f} s\n"
+    )
     print(table(rows, ["example", "anchors", "method", "wall_s", "verified", "note"]))
     for name, check in checks.items():
         print(f"\n{name}: {check}")

@@ -95,9 +95,7 @@ def _writable(directory: Path) -> str | None:
     return None
 
 
-def plan(
-    environ: Mapping[str, str], *, enabled: bool = True
-) -> tuple[Path | None, str | None]:
+def plan(environ: Mapping[str, str], *, enabled: bool = True) -> tuple[Path | None, str | None]:
     """What `use_compile_cache` does, decided from the environment and JAX's configuration
     without changing either (it may create the cache directory, to see that it can).
 
@@ -149,8 +147,7 @@ def setup(*, enabled: bool = True, warn: Callable[[str], None] | None = None) ->
             if directory is not None:
                 jax.config.update("jax_compilation_cache_dir", str(directory))
                 user_threshold = _MIN_COMPILE_TIME_ENV in os.environ or (
-                    jax.config.jax_persistent_cache_min_compile_time_secs
-                    != _JAX_MIN_COMPILE_TIME
+                    jax.config.jax_persistent_cache_min_compile_time_secs != _JAX_MIN_COMPILE_TIME
                 )
                 if not user_threshold:
                     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
