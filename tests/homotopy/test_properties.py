@@ -91,9 +91,7 @@ DTYPES = (np.float64, np.float32, np.int64, np.int32, np.bool_, np.complex128, n
 )
 # A valid run (integer anchors, a batch), which a small profile's few draws may miss.
 @example(shape=(2, 1), dtype=np.int64, batch=True, fill=0.5)
-def test_an_anchor_of_any_shape_or_dtype_is_a_clean_error_or_a_valid_run(
-    shape, dtype, batch, fill
-):
+def test_an_anchor_of_any_shape_or_dtype_is_a_clean_error_or_a_valid_run(shape, dtype, batch, fill):
     if dtype is np.str_:
         anchors = np.full(shape, "0.5")
     else:
