@@ -141,7 +141,8 @@ class Shooting(eqx.Module):
 
         `(y_f, jac, ok)`: y_f = (q(t_f), q̇(t_f), cost), shape `(2n + 1,)`; its Jacobian in
         (q̇(0), t_f), shape `(2n + 1, n + 1)`; and whether the ODE solve succeeded (where
-        it did not, `y_f` and `jac` are NaN).
+        it did not, `y_f` is NaN and `jac`, the derivative of that NaN fill, is zero: test
+        `ok`).
         """
         return _flow_derivatives(self, euler_lagrange, c0, qdot0, t_f, args)
 
