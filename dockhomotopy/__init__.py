@@ -29,6 +29,8 @@ from ._analysis import Solution as Solution
 from ._analysis import alpha_turning_points as alpha_turning_points
 from ._analysis import alpha_turns as alpha_turns
 from ._cache import use_compile_cache as use_compile_cache
+from ._distributed import ProcessPool as ProcessPool
+from ._distributed import dask_client as dask_client
 from ._examples import example1 as example1
 from ._examples import example1_args as example1_args
 from ._examples import example2 as example2

@@ -14,6 +14,7 @@ from jaxtyping import PyTree
 
 from ._analysis import RESIDUAL_TOL, Solution, distinct_roots, relate, residual_text
 from ._cache import setup as _setup_compile_cache
+from ._distributed import UNIT_SIZE, Program, as_executor, track_on
 from ._files import json_text
 from ._homotopy._batch import track_batch
 from ._homotopy._deprecated import warn_once
@@ -218,6 +219,8 @@ def solve(
     homotopy: str = "auto",
     scaling: Scaling | bool | str | None = "auto",
     bounds: Bounds | None = None,
+    executor=None,
+    unit_size: int = UNIT_SIZE,
 ) -> SolveReport:
     """Tracks the homotopy from many random anchors and reports the solutions reached.
 
@@ -254,6 +257,13 @@ def solve(
     - `residual_tol`: the largest ||F(w)|| of a verified solution.
     - `classify`: run the second-order check on each distinct solution.
     - `width`, `devices`: as for `track_batch` (batches spread over all devices).
+    - `executor`: track the anchors on this `concurrent.futures.Executor` (e.g.
+        `dh.ProcessPool(4)`, or a `dask.distributed.Client`), `unit_size` anchors per task;
+        the anchors are drawn, and the roots verified, here. The report is the one a
+        local run gives, bitwise where the workers run the same CPU and versions (see
+        the "Distributed sweeps" page). `devices` must then be None (each worker uses its
+        own).
+    - `unit_size`: anchors per task with an `executor`, rounded up to a multiple of 8, 16 at least.
 
     **Returns:** a `SolveReport`. Every solution in it was verified by a fresh evaluation
     of the residual outside the tracker, and is admissible (`problem.admissible`: t_f > 0
@@ -261,6 +271,34 @@ def solve(
     as a solution.
     """
     _setup_compile_cache()  # once per process: see `use_compile_cache`
+    executor = as_executor(executor)
+    if executor is not None and devices is not None:
+        raise ValueError("solve: `devices` is for a local run; give it or `executor`, not both")
+    problem, plan, solver, per_call, anchors = _setup(
+        problem,
+        args,
+        num_anchors,
+        key,
+        anchor_box,
+        anchors,
+        solver,
+        options,
+        homotopy,
+        scaling,
+        bounds,
+    )
+    if executor is None:
+        r = _tracked(plan, anchors, solver, per_call, width, devices)
+    else:
+        program = Program(problem, homotopy, scaling, bounds, solver, per_call, width)
+        r = track_on(executor, program, args, anchors, unit_size)
+    return _report(problem, args, plan, r, anchors.shape[0], residual_tol, classify)
+
+
+def _setup(
+    problem, args, num_anchors, key, anchor_box, anchors, solver, options, homotopy, scaling, bounds
+):
+    # What is tracked: the map and its units, the tracker, and the anchors in its units.
     problem = as_problem(problem)
     plan = _plan(problem, args, homotopy, scaling, bounds)
     solver, per_call = _tracker(solver, options)
@@ -273,6 +311,11 @@ def solve(
         anchors = _draw(problem, plan, num_anchors, key, anchor_box)
     else:
         anchors = plan.to_scaled(anchors)
+    return problem, plan, solver, per_call, anchors
+
+
+def _tracked(plan, anchors, solver, per_call, width, devices) -> TrackResult:
+    # The tracker on `anchors` (in the tracker's units), its points back in the problem's.
     r = track_batch(
         None,
         anchors,
@@ -288,6 +331,11 @@ def solve(
         y = r.curve.y
         y = jnp.concatenate([y[..., :1], plan.from_scaled(y[..., 1:])], axis=-1)
         r = eqx.tree_at(lambda t: t.curve.y, r, y)
+    return r
+
+
+def _report(problem, args, plan, r, num, residual_tol, classify) -> SolveReport:
+    # Every end point verified by a fresh evaluation, the distinct roots found.
     norms, verdict = _verify(problem, r.value, args)
     norms = np.asarray(norms)
     success = np.asarray(r.succeeded)
@@ -305,7 +353,7 @@ def solve(
         _classify(problem, solutions, args)
     relate(solutions, problem.angles)
     return SolveReport(
-        anchors=int(anchors.shape[0]),
+        anchors=int(num),
         reached=int(verified.sum()),
         results=results,
         solutions=solutions,

@@ -16,9 +16,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
 
+from ._analysis import RESIDUAL_TOL
 from ._cache import setup as _setup_compile_cache
+from ._distributed import UNIT_SIZE, Program, as_executor, track_jobs
+from ._distributed import _stride as _check_unit_size
 from ._files import check_writable, json_text, write_text
-from ._solve import SolveReport, solve, solve_anchors
+from ._solve import SolveReport, _report, _setup, solve, solve_anchors
 
 
 @dataclasses.dataclass
@@ -144,6 +147,8 @@ def sweep(
     out=None,
     resume: bool = False,
     meta: dict | None = None,
+    executor=None,
+    unit_size: int = UNIT_SIZE,
     **solve_kwargs,
 ) -> SweepTable:
     """`solve` at each parameter value, with one compiled solver for the whole sweep.
@@ -168,6 +173,13 @@ def sweep(
         must be those it was written with; the result is the one an uninterrupted sweep
         gives.
     - `meta`: more settings to record in the JSON (e.g. the command that ran it).
+    - `executor`: track on this `concurrent.futures.Executor` (e.g. `dh.ProcessPool(4)`)
+        or `dask.distributed.Client`, in units of (one value, `unit_size` of its anchors).
+        Without `continuation` the units of every value are in flight together; with it,
+        those of one value at a time. Each value is written when its last unit is in, in
+        the order of `values`; the table is the one a local sweep writes (bitwise where
+        the workers run the same CPU and versions), and `resume` works across the two.
+    - `unit_size`: anchors per unit with an `executor`, rounded up to a multiple of 8, 16 at least.
     - `solve_kwargs`: passed on to `solve`.
 
     **Returns:** a `SweepTable`.
@@ -178,6 +190,8 @@ def sweep(
     from tqdm.auto import tqdm
 
     _setup_compile_cache()  # once per process, before the first compile: `use_compile_cache`
+    executor = as_executor(executor)
+    _check_unit_size(unit_size)
     key = jax.random.PRNGKey(0) if key is None else key
     values = list(values)
     settings = _settings(parameter, values, num_anchors, key, continuation, solve_kwargs, meta)
@@ -195,20 +209,14 @@ def sweep(
     finished = {s[parameter] for s in summaries}
     previous = [np.asarray(w) for w in summaries[-1]["solutions_w"]] if summaries else []
     bar = tqdm(values, desc=f"sweep over {parameter}", disable=not progress)
-    for i, value in enumerate(bar):
-        if float(value) in finished:
-            continue
-        args = make_args(value)
-        anchors = solve_anchors(
-            problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
-        )
-        if continuation and previous:
-            seeds = np.stack(previous)[:num_anchors]
-            anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
-        kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
-        report = solve(problem, args, anchors=anchors, **kwargs)
-        reports.append(report)
-        previous = [s.w for s in report.solutions]
+    position = {}
+    for i, value in enumerate(values):
+        position.setdefault(float(value), i)
+    tracked = {}  # the reports of this call, by their value's position
+
+    def record(value, report):
+        tracked[position[float(value)]] = report
+        reports[:] = [tracked[i] for i in sorted(tracked)]
         summaries.append(
             {
                 parameter: float(value),
@@ -230,10 +238,96 @@ def sweep(
             }
             row.update({f"qf_{j}": float(x) for j, x in enumerate(s.q_f)})
             rows.append(row)
+        # Values finished out of order (on an executor) take their place in `values`.
+        summaries.sort(key=lambda s: position[s[parameter]])
+        rows.sort(key=lambda r: position[r[parameter]])
         if csv_path is not None:
             # JSON last: it is what a resumed sweep reads, so it never runs ahead of the CSV.
             table.to_csv(csv_path)
             table.to_json(json_path)
         if report.best is not None:
             bar.set_postfix(tf=f"{report.best.t_f:.4f}", found=len(report.solutions))
+
+    if executor is not None and not continuation:
+        # Every value's units in flight together; each value recorded as its last arrives.
+        bar.update(sum(1 for v in values if float(v) in finished))
+        todo = ((i, v) for i, v in enumerate(values) if float(v) not in finished)
+        jobs = ((v, make_args(v), jax.random.fold_in(key, i)) for i, v in todo)
+        for value, report in _solved_on(
+            executor, problem, jobs, num_anchors, unit_size, solve_kwargs
+        ):
+            record(value, report)
+            bar.update()
+        bar.close()
+        return table
+    for i, value in enumerate(bar):
+        if float(value) in finished:
+            continue
+        args = make_args(value)
+        anchors = solve_anchors(
+            problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
+        )
+        if continuation and previous:
+            seeds = np.stack(previous)[:num_anchors]
+            anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
+        kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
+        if executor is not None:
+            kwargs.update(executor=executor, unit_size=unit_size)
+        report = solve(problem, args, anchors=anchors, **kwargs)
+        previous = [s.w for s in report.solutions]
+        record(value, report)
     return table
+
+
+def _solved_on(executor, problem, jobs, num_anchors, unit_size, solve_kwargs):
+    # `(value, SolveReport)` of each job `(value, args, key)`, the report `solve` gives for
+    # the anchors `sweep` draws, tracked on `executor` with every value's units in flight.
+    kw = dict(solve_kwargs)
+    residual_tol = kw.pop("residual_tol", RESIDUAL_TOL)
+    classify = kw.pop("classify", True)
+    width = kw.pop("width", 64)
+    if kw.pop("devices", None) is not None:
+        raise ValueError("sweep: `devices` is for a local run; give it or `executor`, not both")
+    setup = {k: kw.pop(k, None) for k in ("solver", "options", "bounds")}
+    setup["homotopy"] = kw.pop("homotopy", "auto")
+    setup["scaling"] = kw.pop("scaling", "auto")
+    anchor_box = kw.pop("anchor_box", None)
+    if kw:
+        raise TypeError(f"sweep: unexpected arguments for solve: {', '.join(sorted(kw))}")
+    plans = {}
+    programs = []
+
+    def prepared():
+        for value, args, key in jobs:
+            anchors = solve_anchors(problem, args, num_anchors, key, anchor_box=anchor_box, **setup)
+            prob, plan, solver, per_call, scaled = _setup(
+                problem, args, None, None, None, anchors, **setup
+            )
+            if not programs:
+                programs.append(
+                    Program(
+                        prob,
+                        setup["homotopy"],
+                        setup["scaling"],
+                        setup["bounds"],
+                        solver,
+                        per_call,
+                        width,
+                    )
+                )
+            plans[float(value)] = (prob, args, plan)
+            yield value, args, scaled
+
+    # The program is made with the first job, before any unit is sent.
+    todo = prepared()
+    head = next(todo, None)
+    if head is None:
+        return
+    for value, r in track_jobs(executor, programs[0], _chain(head, todo), unit_size):
+        prob, args, plan = plans.pop(float(value))
+        yield value, _report(prob, args, plan, r, r.value.shape[0], residual_tol, classify)
+
+
+def _chain(head, rest):
+    yield head
+    yield from rest
