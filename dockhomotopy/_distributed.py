@@ -269,7 +269,8 @@ def run_unit(unit: _Unit) -> _Done:
         _programs[unit.digest] = program
     start = time.perf_counter()
     num = unit.anchors.shape[0]
-    anchors = np.concatenate([unit.anchors, np.repeat(unit.anchors[-1:], unit.lanes - num, 0)])
+    fill = np.repeat(unit.anchors[-1:], max(unit.lanes - num, 0), axis=0)
+    anchors = np.concatenate([unit.anchors, fill])
     track = program.track(unit.args, anchors)
     track = jax.tree_util.tree_map(lambda x: np.asarray(x)[:num], track)
     seconds = time.perf_counter() - start

@@ -4,6 +4,7 @@
 dockhomotopy reproduce --out DIR [--anchors N] [--seed S] [--quick]
 dockhomotopy solve --example {1,2,3} [--beta DEG] [--anchors N] [--seed S] [--json]
 dockhomotopy sweep --beta START:STOP:STEP --out FILE.csv [--anchors N] [--continuation]
+                   [--workers N | --scheduler ADDRESS]
 ```
 
 Built only on the public API (`dockhomotopy` and `dockhomotopy.plot`). Results go to stdout;
@@ -207,6 +208,15 @@ def _run_solve(ns) -> int:
 # ----------------------------------------------------------------------------- sweep
 
 
+def _executor(ns):
+    # Where the units run (None: here), a scheduler reached before any work.
+    if ns.workers is not None:
+        return dh.ProcessPool(ns.workers)
+    if ns.scheduler is not None:
+        return dh.dask_client(ns.scheduler)
+    return None
+
+
 def _run_sweep(ns) -> int:
     out = Path(ns.out)
     if out.suffix.lower() == ".json":
@@ -221,6 +231,7 @@ def _run_sweep(ns) -> int:
     problem, _ = dh.example1(values[0])
     check_solve_fits(ns.anchors, problem)
     meta = {"command": "sweep", "example": 1, "seed": ns.seed}
+    executor = _executor(ns)
     try:
         table = dh.sweep(
             problem,
@@ -234,6 +245,7 @@ def _run_sweep(ns) -> int:
             out=out,
             resume=ns.resume,
             meta=meta,
+            executor=executor,
         )
     except KeyboardInterrupt:
         kept = len(dh.SweepTable.from_json(json_path).summaries) if json_path.exists() else 0
@@ -241,6 +253,9 @@ def _run_sweep(ns) -> int:
             f"{kept} of {len(values)} beta values finished are in {out} and {json_path}; "
             "--resume goes on from there"
         ) from None
+    finally:
+        if executor is not None:  # the pool shut down, the Dask client closed
+            executor.__exit__(*sys.exc_info())
     best = {row["beta_deg"]: row for row in table.best()}
     print(f"{'beta [deg]':>10} {'reached':>9} {'distinct':>8} {'t_f [s]':>10} {'cost':>12}  kind")
     for summary in table.summaries:
@@ -459,6 +474,22 @@ def _add_sweep(p) -> None:
         metavar="PNG",
         default=None,
         help="also plot t_f and cost of the best solution against beta to this PNG",
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="track on N local worker processes, one pinned per core (the output is the "
+        "one a run in this process writes)",
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="track on the Dask cluster whose scheduler is at ADDRESS, e.g. "
+        "tcp://10.0.0.5:8786 (needs pip install 'dockhomotopy[distributed]')",
     )
 
 
