@@ -341,6 +341,14 @@ def _run(executor: cf.Executor, units: Iterator[_Unit], window: int) -> Iterator
                         ) from None
                     send(dataclasses.replace(unit, attempt=unit.attempt + 1))
                     continue
+                except Exception as e:
+                    if type(e).__name__ != "KilledWorker":
+                        raise
+                    # Dask gave up on it: the unit itself takes its workers down.
+                    raise RuntimeError(
+                        f"the unit of anchors from {unit.key[1]} of job {unit.key[0]} killed "
+                        f"every worker that ran it ({str(e).splitlines()[0]})"
+                    ) from None
                 if result.key not in taken:
                     taken.add(result.key)
                     yield result
@@ -355,10 +363,12 @@ def track_jobs(
     program: Program,
     jobs: Iterable[tuple[Any, Any, Any]],
     unit_size: int = UNIT_SIZE,
+    log: list | None = None,
 ) -> Iterator[tuple[Any, Any]]:
     """Tracks each job `(name, args, anchors)` on `executor` in units of `unit_size`
     anchors, and yields `(name, TrackResult)` for each job once all its units are in (in
-    the order they finish). Jobs are taken from `jobs` only as units are sent."""
+    the order they finish). Jobs are taken from `jobs` only as units are sent. `log`, if
+    given, gets `(job, first anchor, anchors, worker, seconds tracking)` per unit."""
     from ._cache import setup as cache_setup
 
     stride = _stride(unit_size)  # checked before any work
@@ -393,6 +403,8 @@ def track_jobs(
     for done in _run(executor, units(), window):
         job, start = done.key
         parts[job][start] = done.track
+        if log is not None:
+            log.append((job, start, done.track.value.shape[0], done.worker, done.seconds))
         if len(parts[job]) == expected[job]:
             done_parts = parts.pop(job)
             pieces = [done_parts[s] for s in sorted(done_parts)]

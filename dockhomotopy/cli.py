@@ -253,6 +253,10 @@ def _run_sweep(ns) -> int:
             f"{kept} of {len(values)} beta values finished are in {out} and {json_path}; "
             "--resume goes on from there"
         ) from None
+    except RuntimeError as e:  # the executor failed (e.g. a unit killed every worker)
+        if executor is None:
+            raise
+        raise ValueError(f"{e}; the finished beta values are in {out}, --resume goes on") from None
     finally:
         if executor is not None:  # the pool shut down, the Dask client closed
             executor.__exit__(*sys.exc_info())

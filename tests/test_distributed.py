@@ -3,7 +3,10 @@ local result lane for lane, survive a worker that dies, and count every unit onc
 
 import concurrent.futures as cf
 import os
+import subprocess
 import sys
+import tomllib
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -257,3 +260,12 @@ def test_the_command_runs_the_sweep_on_the_executor_it_names(tmp_path, capsys, m
     assert isinstance(seen[0], dh.ProcessPool) and seen[0].workers == 3 and seen[1] is None
     with pytest.raises(RuntimeError, match="after shutdown"):  # shut down by the command
         seen[0].submit(print)
+
+
+def test_the_core_install_does_not_need_dask():
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    assert not any("dask" in d for d in project["dependencies"])
+    assert any("dask[distributed]" in d for d in project["optional-dependencies"]["distributed"])
+    code = "import sys, dockhomotopy; print(sorted({'dask', 'distributed'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
