@@ -57,7 +57,25 @@ def _sweep(betas, anchors, executor=None, unit=256):
     )
 
 
-def _throughput(name, workers, betas, anchors, unit, executor, local_csv) -> dict:
+def _agreement(table, local) -> dict:
+    # Bitwise the same table, else how far apart: the same outcome counts per value, and
+    # the largest relative difference of t_f and cost over rows of the same rank.
+    same_counts = [a["results"] for a in table.summaries] == [b["results"] for b in local.summaries]
+    diffs = [
+        abs(a[k] - b[k]) / max(abs(b[k]), 1e-300)
+        for a, b in zip(table.rows, local.rows)
+        if (a["beta_deg"], a["rank"]) == (b["beta_deg"], b["rank"])
+        for k in ("tf", "cost")
+    ]
+    return {
+        "same_table": table.csv_text() == local.csv_text(),
+        "same_counts": same_counts,
+        "same_rows": len(table.rows) == len(local.rows),
+        "max_rel_diff": max(diffs, default=0.0),
+    }
+
+
+def _throughput(name, workers, betas, anchors, unit, executor, local) -> dict:
     t0 = time.perf_counter()
     _sweep(betas, anchors, executor, unit)
     warm_s = time.perf_counter() - t0
@@ -71,7 +89,7 @@ def _throughput(name, workers, betas, anchors, unit, executor, local_csv) -> dic
         "first_sweep_s": warm_s,
         "run_s": run_s,
         "paths_per_s": paths / run_s,
-        "same_table": out.csv_text() == local_csv,
+        **_agreement(out, local),
     }
 
 
@@ -133,7 +151,7 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test")
     parser.add_argument("--values", type=int, default=8, help="betas in the sweep")
     parser.add_argument("--anchors", type=int, default=1024, help="anchors per beta")
-    parser.add_argument("--unit", type=int, default=256, help="anchors per unit")
+    parser.add_argument("--unit", type=int, default=512, help="anchors per unit")
     parser.add_argument(
         "--overhead-anchors", type=int, default=2048, help="anchors of the overhead runs"
     )
@@ -164,17 +182,16 @@ def main(argv=None):
             "first_sweep_s": first,
             "run_s": run,
             "paths_per_s": paths / run,
-            "same_table": True,
+            **_agreement(local, local),
         }
     ]
     _log(str(throughput[-1]))
-    local_csv = local.csv_text()
 
     overhead = []
     for workers in (1, 2):
         _log(f"ProcessPool({workers}) ...")
         with dh.ProcessPool(workers) as pool:
-            row = _throughput("pool", workers, betas, anchors, unit, pool, local_csv)
+            row = _throughput("pool", workers, betas, anchors, unit, pool, local)
             throughput.append(row)
             _log(str(row))
             if workers == 1:
@@ -190,7 +207,7 @@ def main(argv=None):
                 ) as cluster,
                 Client(cluster) as client,
             ):
-                row = _throughput("dask", workers, betas, anchors, unit, client, local_csv)
+                row = _throughput("dask", workers, betas, anchors, unit, client, local)
                 throughput.append(row)
                 _log(str(row))
                 if workers == 1:
@@ -220,7 +237,7 @@ def main(argv=None):
     path = write_json("distributed_quick" if opts.quick else "distributed", payload)
     print(f"\n### Throughput: {values} betas x {anchors} anchors, units of {unit}\n")
     cols = ["engine", "workers", "first_sweep_s", "run_s", "paths_per_s", "speedup_vs_local"]
-    print(table(throughput, cols + ["same_table"]))
+    print(table(throughput, cols + ["same_table", "same_counts", "max_rel_diff"]))
     print(f"\n### One worker, {overhead_anchors} anchors of one beta in units of each size\n")
     cols = [
         "engine",

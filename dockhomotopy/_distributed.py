@@ -8,9 +8,14 @@ worker keeps the unpickled program by its digest, so the same objects reach the 
 compiled functions unit after unit and nothing is traced or compiled twice in one worker
 (where a persistent compile cache is on, a fresh worker loads from it instead).
 
-An anchor's path is the same whatever batch it is tracked in (every vectorised program runs
-a multiple of 8 lanes, `_homotopy/_lanes.py`), so the chunks, concatenated, are the local
-batch lane for lane; the verification then runs here on the whole batch, as locally.
+Every vectorised program of the tracker runs a multiple of 8 lanes (`_homotopy/_lanes.py`),
+so the units, concatenated, are the local batch lane for lane, bitwise for batches of up to
+128 anchors (units of 16 lanes at least: see `_MIN_LANES`). Beyond that they agree to
+rounding only: the programs that start every path and land it run on all of a batch's lanes
+at once, and XLA's CPU backend compiles a large lane count to other code than a small one
+(measured on Example 1, one core: `start` on 1024 anchors differs in the last bits from the
+same anchors in parts of 512, 256 or 128). The verification runs here on the whole batch, as
+locally.
 
 A unit whose worker died is sent again (at most `RETRIES` times): its future fails with
 `BrokenExecutor` (a process pool) or it is rescheduled by the scheduler itself (Dask). Each
@@ -37,7 +42,7 @@ import numpy as np
 
 from ._homotopy._lanes import LANES, padded
 
-UNIT_SIZE = 256
+UNIT_SIZE = 2048
 """Anchors per unit (one task) of `solve` and `sweep` on an executor."""
 RETRIES = 3
 """How many times a unit whose worker died is sent again before the run stops."""

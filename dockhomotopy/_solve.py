@@ -260,10 +260,12 @@ def solve(
     - `executor`: track the anchors on this `concurrent.futures.Executor` (e.g.
         `dh.ProcessPool(4)`, or a `dask.distributed.Client`), `unit_size` anchors per task;
         the anchors are drawn, and the roots verified, here. The report is the one a
-        local run gives, bitwise where the workers run the same CPU and versions (see
-        the "Distributed sweeps" page). `devices` must then be None (each worker uses its
-        own).
-    - `unit_size`: anchors per task with an `executor`, rounded up to a multiple of 8, 16 at least.
+        local run gives: bitwise for batches of up to 128 anchors, beyond that to
+        rounding (the tracker's first and last steps are compiled for the whole batch's
+        size; see the "Distributed sweeps" page). `devices` must then be None (each
+        worker uses its own).
+    - `unit_size`: anchors per task with an `executor`, rounded up to a multiple of 8,
+        16 at least.
 
     **Returns:** a `SolveReport`. Every solution in it was verified by a fresh evaluation
     of the residual outside the tracker, and is admissible (`problem.admissible`: t_f > 0

@@ -177,9 +177,11 @@ def sweep(
         or `dask.distributed.Client`, in units of (one value, `unit_size` of its anchors).
         Without `continuation` the units of every value are in flight together; with it,
         those of one value at a time. Each value is written when its last unit is in, in
-        the order of `values`; the table is the one a local sweep writes (bitwise where
-        the workers run the same CPU and versions), and `resume` works across the two.
-    - `unit_size`: anchors per unit with an `executor`, rounded up to a multiple of 8, 16 at least.
+        the order of `values`; the table is the one a local sweep writes (bitwise for
+        up to 128 anchors per value, beyond that to rounding: see `solve`), and `resume`
+        works across the two.
+    - `unit_size`: anchors per unit with an `executor`, rounded up to a multiple of 8,
+        16 at least.
     - `solve_kwargs`: passed on to `solve`.
 
     **Returns:** a `SweepTable`.
