@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from ._schema import solution_record
+
 # A root is verified when a fresh evaluation of its residual has at most this 2-norm.
 RESIDUAL_TOL = 1e-10
 # Two roots are one solution when their unknown vectors agree to this relative tolerance.
@@ -56,16 +58,10 @@ class Solution:
     related: list = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "tf": self.t_f if math.isfinite(self.t_f) else None,
-            "cost": self.cost,
-            "qf": [float(x) for x in self.q_f],
-            "w": [float(x) for x in self.w],
-            "count": self.count,
-            "residual": self.residual,
-            "kind": self.kind,
-            "related": [{"index": int(i), "relation": r} for i, r in self.related],
-        }
+        """The solution record of the output schema (`docs/schema.json`): `t_f` (None
+        without a final time), `cost`, `q_f`, `w`, `count`, `residual`, `kind`,
+        `related`."""
+        return solution_record(self)
 
 
 def distinct_roots(ws: np.ndarray, rtol: float = SAME_ROOT_RTOL) -> list[np.ndarray]:

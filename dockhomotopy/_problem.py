@@ -20,6 +20,9 @@ class AbstractProblem(eqx.Module):
     physical meaning (as [`dockhomotopy.DockingProblem`][]) overrides what it knows:
 
     - `unknown_names`: labels of the entries of w (default `w[0]`, `w[1]`, ...).
+    - `coordinate_names`: labels of the entries of `configuration(w, args)` (default the
+        unknowns' names, as the default configuration is w).
+    - `units`: the unit of each named quantity (default none stated).
     - `default_anchor_box()`, `scaled_anchor_box()`: where anchors are drawn, in the
         unknowns' own units and in scaled units (when `solve` is given a `Scaling`); default
         [-1, 1] for every unknown.
@@ -57,6 +60,20 @@ class AbstractProblem(eqx.Module):
     def unknown_names(self) -> list[str]:
         """Labels of the entries of w."""
         return [f"w[{i}]" for i in range(self.num_unknowns)]
+
+    @property
+    def coordinate_names(self) -> list[str]:
+        """Labels of the entries of `configuration(w, args)`: default `unknown_names` (the
+        default configuration is w itself)."""
+        return list(self.unknown_names)
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The unit of each named quantity the problem knows, keyed by the names of its
+        unknowns (`unknown_names`), of its configuration (`coordinate_names`), "t_f" and
+        "cost", e.g. `{"x0": "m", "qdot0[x0]": "m/s", "t_f": "s"}`. Outputs write a name
+        left out without a unit. Default: none stated."""
+        return {}
 
     def default_anchor_box(self) -> tuple[Float[np.ndarray, " N"], Float[np.ndarray, " N"]]:
         """The box anchors are drawn from: **Returns:** `(low, high)`, float64 NumPy arrays
@@ -125,6 +142,18 @@ class _DuckProblem(AbstractProblem):
     @property
     def unknown_names(self) -> list[str]:
         return list(getattr(self.problem, "unknown_names", super().unknown_names))
+
+    @property
+    def coordinate_names(self) -> list[str]:
+        robot = getattr(self.problem, "robot", None)
+        if robot is not None and hasattr(robot, "coordinate_names"):
+            return list(robot.coordinate_names)
+        n = getattr(self.problem, "num_coordinates", None)
+        return super().coordinate_names if n is None else [f"q[{i}]" for i in range(n)]
+
+    @property
+    def units(self) -> dict[str, str]:
+        return dict(getattr(self.problem, "units", {}))
 
     def default_anchor_box(self):
         return self.problem.default_anchor_box()

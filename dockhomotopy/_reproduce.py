@@ -17,7 +17,8 @@ from ._examples import example1, example1_args, example2, example3
 from ._homotopy._memory import check_fits
 from ._ocp._rank import TerminalRank
 from ._ocp._trivial import TrivialDockingProblem
-from ._solve import BOUNDED_OPTIONS, SolveReport, solve, solve_anchors
+from ._schema import FINAL_TIME, metadata
+from ._solve import BOUNDED_OPTIONS, SolveReport, anchors_meta, solve, solve_anchors
 
 DEFAULT_ANCHORS = 200
 QUICK_ANCHORS = 32
@@ -34,9 +35,12 @@ def check_solve_fits(num_anchors: int, problem, record: int = 0, what: str | Non
     check_fits(num_anchors, n, record, extra_per_lane=8 * (6 * n + 10), what=what)
 
 
-def timed_solve(label: str, problem, args, num_anchors: int, key, log=None, **solve_kwargs):
+def timed_solve(
+    label: str, problem, args, num_anchors: int, key, log=None, meta=None, **solve_kwargs
+):
     """`solve` from the anchors `solve_anchors` draws, timed, with a line to `log` before
-    and after. **Returns:** `(report, anchors, seconds)`."""
+    and after; the report's metadata block gets the box they came from, the `label` as
+    its `problem`, and `meta`. **Returns:** `(report, anchors, seconds)`."""
     log = log or (lambda message: None)
     log(
         f"  {label}: tracking {num_anchors} anchors ({problem.num_unknowns} unknowns; "
@@ -44,7 +48,9 @@ def timed_solve(label: str, problem, args, num_anchors: int, key, log=None, **so
     )
     start = time.perf_counter()
     anchors = solve_anchors(problem, args, num_anchors, key, **solve_kwargs)
-    report = solve(problem, args, anchors=anchors, **solve_kwargs)
+    drawn = {k: v for k, v in solve_kwargs.items() if k != "progress"}
+    meta = {"problem": label, **anchors_meta(problem, args, **drawn), **(meta or {})}
+    report = solve(problem, args, anchors=anchors, meta=meta, **solve_kwargs)
     seconds = time.perf_counter() - start
     best = report.best
     found = f"best t_f = {best.t_f:.6f} s, cost {best.cost:.6g}" if best else "no solution"
@@ -85,10 +91,8 @@ class ReproducedCase:
         return {
             "label": self.paper.label,
             "figure": self.paper.figure,
-            "paper_tf": self.paper.printed_tf,
+            "paper_t_f": self.paper.printed_tf,
             "matches_paper": self.matches_paper,
-            "num_unknowns": self.problem.num_unknowns,
-            "unknown_names": list(self.problem.unknown_names),
             "seconds": self.seconds,
             "figure_file": self.paper.filename,
             "report": self.report.to_dict(),
@@ -151,7 +155,7 @@ class ReproduceReport:
         `TrivialDockingProblem.final_time_curve` (None when Example 2 has no solution).
     - `square_seconds`: how long that took.
     - `zero_curve`: the summary of Example 3's zero curve drawn as Figure 7 (anchor index,
-        result, points, arc length, `alpha_turns`, and the `s`, `alpha`, `tf` samples).
+        result, points, arc length, `alpha_turns`, and the `s`, `alpha`, `t_f` samples).
     - `curve`: that recorded curve itself (a `Curve`).
     - `notes`: the paragraphs that explain the differences from the paper.
     """
@@ -207,9 +211,9 @@ class ReproduceReport:
         return "\n".join(md + [""])
 
     def to_dict(self) -> dict:
-        """What `results.json` holds."""
-        from . import __version__
-
+        """What `results.json` holds: the metadata block of the run (each case's report
+        has its own, of its problem), the cases, Example 2's square system, Example 3's
+        zero curve and the notes, in the output schema (`docs/schema.json`)."""
         square = None
         if self.square_system is not None:
             rank, points = self.square_system
@@ -222,11 +226,10 @@ class ReproduceReport:
                 "curve": points,
                 "seconds": self.square_seconds,
             }
+        meta = metadata(command="reproduce", seed=self.seed, anchors=self.anchors)
+        meta["quick"] = bool(self.quick)
         return {
-            "version": __version__,
-            "anchors": self.anchors,
-            "seed": self.seed,
-            "quick": bool(self.quick),
+            "meta": meta,
             "seconds": self.seconds,
             "cases": {k: c.to_dict() for k, c in self.cases.items()},
             "example2_square_system": square,
@@ -262,7 +265,7 @@ def _zero_curve_summary(case: ReproducedCase, index: int, curve) -> dict:
         "alpha_turns": alpha_turns(alpha),
         "s": np.asarray(curve.s)[:count].tolist(),
         "alpha": alpha.tolist(),
-        "tf": np.asarray(curve.w)[:count, -1].tolist(),
+        FINAL_TIME: np.asarray(curve.w)[:count, -1].tolist(),
     }
 
 
@@ -294,13 +297,13 @@ def _example2_note(cases, square) -> list[str]:
     rank, points = square
     if len(points) > 1:
         low = min(points, key=lambda p: p["cost"])
-        paper = [p for p in points if p["tf"] == _paper.EXAMPLE2.printed_tf]
+        paper = [p for p in points if p["t_f"] == _paper.EXAMPLE2.printed_tf]
         curve = (
             f"Following the square system's solution curve through our root in t_f "
             f"(Levenberg-Marquardt at each fixed t_f), all six conditions hold to "
-            f"1e-10 from t_f = {points[0]['tf']:.3f} s to {points[-1]['tf']:.3f} s, "
+            f"1e-10 from t_f = {points[0]['t_f']:.3f} s to {points[-1]['t_f']:.3f} s, "
             f"and the cost along it is lowest, {low['cost']:.4f}, at t_f = "
-            f"{low['tf']:.3f} s."
+            f"{low['t_f']:.3f} s."
         )
         if paper:
             curve += (
@@ -339,6 +342,15 @@ def _example3_note(case: ReproducedCase, zero: dict) -> str:
     return _paper.EXAMPLE3_NOTE.format(n=case.problem.num_unknowns, curve=curve)
 
 
+# The example number and beta (degrees, Example 1 only) of each case, for its metadata.
+_EXAMPLES = {
+    _paper.EXAMPLE1_BETA45.key: (1, 45.0),
+    _paper.EXAMPLE1_BETA_M135.key: (1, -135.0),
+    _paper.EXAMPLE2.key: (2, None),
+    _paper.EXAMPLE3.key: (3, None),
+}
+
+
 def _cases() -> dict[str, ReproducedCase]:
     problem1, args45 = example1(45.0)
     problem2, args2 = example2()
@@ -358,6 +370,7 @@ def reproduce(
     seed: int = 0,
     quick: bool = False,
     log: Callable[[str], None] | None = None,
+    progress: bool = False,
 ) -> ReproduceReport:
     """Solves the paper's Examples 1 (beta = 45 and -135 deg), 2 and 3 from many random
     anchors, follows Example 2's square system along its curve of solutions, and picks
@@ -369,6 +382,7 @@ def reproduce(
     - `seed`: the seed of the anchors (case i draws with `fold_in(PRNGKey(seed), i)`).
     - `quick`: a smoke test (fewer anchors by default); the answers may miss solutions.
     - `log`: called with a line of progress at each stage (default: silent).
+    - `progress`: also show a bar of the paths finished in each case (as for `solve`).
 
     **Returns:**
 
@@ -391,6 +405,8 @@ def reproduce(
     for stage, case in enumerate(cases.values(), start=1):
         log(f"[{stage}/{STAGES}] {case.paper.label}")
         kwargs = {"solver": record} if case.paper is _paper.EXAMPLE3 else {}
+        example, beta = _EXAMPLES[case.paper.key]
+        meta = {"command": "reproduce", "example": example, "beta_deg": beta, "seed": seed}
         case.report, case.anchors, case.seconds = timed_solve(
             case.paper.label,
             case.problem,
@@ -398,6 +414,8 @@ def reproduce(
             num,
             jax.random.fold_in(key, stage),
             log,
+            meta,
+            progress=progress,
             **kwargs,
         )
 

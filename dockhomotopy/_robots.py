@@ -50,6 +50,11 @@ class AbstractRobot(eqx.Module):
         return tuple(f"q{i}" for i in range(self.num_coordinates))
 
     @property
+    def coordinate_units(self) -> tuple[str, ...]:
+        """The unit of each entry of q (e.g. "m", "rad"); default "" (none stated)."""
+        return ("",) * self.num_coordinates
+
+    @property
     def angles(self) -> tuple[bool, ...]:
         """Which entries of q are angles (equal modulo 2 pi as poses); default none."""
         return (False,) * self.num_coordinates
@@ -107,6 +112,10 @@ class PlanarManipulator(AbstractRobot):
     @property
     def coordinate_names(self) -> tuple[str, ...]:
         return ("x0", "y0") + tuple(f"theta{i + 1}" for i in range(self.num_links))
+
+    @property
+    def coordinate_units(self) -> tuple[str, ...]:
+        return ("m", "m") + ("rad",) * self.num_links
 
     @property
     def angles(self) -> tuple[bool, ...]:

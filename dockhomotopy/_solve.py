@@ -4,6 +4,7 @@ fresh evaluation. Built only on the public tracker and problem APIs."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import equinox as eqx
@@ -27,6 +28,8 @@ from ._ocp._problem import DockingProblem
 from ._ocp._scaling import Scaling
 from ._ocp._second_order import second_order_kind
 from ._problem import AbstractProblem, as_problem
+from ._progress import check_progress, path_progress
+from ._schema import FINAL_TIME, anchor_box_record, column, merge, problem_metadata
 
 
 @dataclasses.dataclass
@@ -51,6 +54,9 @@ class SolveReport:
     - `at_bound`: how many paths ended at a verified zero of the bounded map in the shell
         around the bounds (a bound active, no root of F on that curve): counted apart from
         `reached`, never as solutions.
+    - `meta`: the metadata block of the output schema (package version, problem, anchors,
+        anchor box, homotopy, names and units of the unknowns and coordinates, and what
+        the caller's `meta=` added: command, example, seed, ...).
     """
 
     anchors: int
@@ -62,6 +68,7 @@ class SolveReport:
     scaling: Scaling | None = None
     bounds: Bounds | None = None
     at_bound: int = 0
+    meta: dict = dataclasses.field(default_factory=dict)
 
     @property
     def best(self) -> Solution | None:
@@ -73,7 +80,10 @@ class SolveReport:
         return self.reached / max(self.anchors, 1)
 
     def to_dict(self) -> dict[str, Any]:
+        """The report in the output schema (`docs/schema.json`): `meta`, then the counts
+        and the solution records."""
         out = {
+            "meta": dict(self.meta),
             "homotopy": self.homotopy,
             "scaled": self.scaling is not None,
             "anchors": self.anchors,
@@ -97,12 +107,14 @@ class SolveReport:
         return json_text(self.to_dict())
 
     def summary(self) -> str:
-        """A short plain-text table of the solutions."""
+        """A short plain-text table of the solutions, its columns named as in the output
+        schema."""
+        t_f = column(FINAL_TIME, self.meta.get("units", {}).get(FINAL_TIME))
         lines = [
             f"{self.reached}/{self.anchors} anchors reached a verified solution "
             f"({self.homotopy} homotopy{', scaled' if self.scaling is not None else ''}); "
             + ", ".join(f"{k}: {v}" for k, v in self.results.items() if v),
-            f"{'#':>3} {'t_f':>10} {'cost':>12} {'count':>6} {'residual':>10}  kind",
+            f"{'#':>3} {t_f:>10} {'cost':>12} {'count':>6} {'residual':>10}  kind",
         ]
         for i, s in enumerate(self.solutions):
             rel = ", ".join(f"{r} of #{j}" for j, r in s.related)
@@ -218,6 +230,8 @@ def solve(
     homotopy: str = "auto",
     scaling: Scaling | bool | str | None = "auto",
     bounds: Bounds | None = None,
+    meta: dict | None = None,
+    progress: bool | Callable[[int, int], None] = False,
 ) -> SolveReport:
     """Tracks the homotopy from many random anchors and reports the solutions reached.
 
@@ -254,6 +268,12 @@ def solve(
     - `residual_tol`: the largest ||F(w)|| of a verified solution.
     - `classify`: run the second-order check on each distinct solution.
     - `width`, `devices`: as for `track_batch` (batches spread over all devices).
+    - `meta`: entries for the report's metadata block (`SolveReport.meta`), e.g. the
+        command, example and seed that ran it, or the `anchor_box` explicit `anchors`
+        were drawn from.
+    - `progress`: True shows a bar of the paths finished (tqdm, on stderr or in the
+        notebook); a function is called as `progress(finished, total)` instead. Either is
+        driven from Python between the tracker's compiled calls and changes no result.
 
     **Returns:** a `SolveReport`. Every solution in it was verified by a fresh evaluation
     of the residual outside the tracker, and is admissible (`problem.admissible`: t_f > 0
@@ -262,10 +282,12 @@ def solve(
     """
     _setup_compile_cache()  # once per process: see `use_compile_cache`
     problem = as_problem(problem)
+    check_progress(progress)
     plan = _plan(problem, args, homotopy, scaling, bounds)
     solver, per_call = _tracker(solver, options)
     if solver is None and plan.name == "bounded":
         solver = BOUNDED_OPTIONS
+    anchors_given = anchors is not None
     if anchors is None:
         if not (isinstance(num_anchors, int) and num_anchors >= 1):
             raise ValueError(f"num_anchors must be an integer >= 1, got {num_anchors!r}")
@@ -273,16 +295,19 @@ def solve(
         anchors = _draw(problem, plan, num_anchors, key, anchor_box)
     else:
         anchors = plan.to_scaled(anchors)
-    r = track_batch(
-        None,
-        anchors,
-        plan.args,
-        solver=solver,
-        options=per_call,
-        width=width,
-        devices=devices,
-        homotopy=plan.homotopy,
-    )
+    box = None if anchors_given else _box_record(problem, plan, anchor_box)
+    with path_progress(progress, int(anchors.shape[0])) as report_progress:
+        r = track_batch(
+            None,
+            anchors,
+            plan.args,
+            solver=solver,
+            options=per_call,
+            width=width,
+            devices=devices,
+            homotopy=plan.homotopy,
+            progress=report_progress,
+        )
     r = eqx.tree_at(lambda t: t.value, r, plan.from_scaled(r.value))
     if r.curve is not None and plan.scaling is not None:
         y = r.curve.y
@@ -314,6 +339,16 @@ def solve(
         scaling=plan.scaling,
         bounds=plan.bounds,
         at_bound=results["at_bound"],
+        meta=merge(
+            problem_metadata(
+                problem,
+                anchors=int(anchors.shape[0]),
+                anchor_box=box,
+                homotopy=plan.name,
+                scaled=plan.scaling is not None,
+            ),
+            meta,
+        ),
     )
 
 
@@ -346,6 +381,38 @@ def _draw(problem, plan, num_anchors, key, anchor_box):
     if anchor_box is None and plan.scaling is not None:
         return draw_anchors(problem, num_anchors, key, problem.scaled_anchor_box())
     return plan.to_scaled(draw_anchors(problem, num_anchors, key, anchor_box))
+
+
+def _box_record(problem, plan, anchor_box) -> dict | None:
+    # The metadata's `anchor_box`: the box `_draw` draws from, in the units it draws in.
+    if callable(anchor_box):
+        return {"function": getattr(anchor_box, "__qualname__", type(anchor_box).__name__)}
+    if anchor_box is None and plan.scaling is not None:
+        return anchor_box_record(*problem.scaled_anchor_box(), "scaled")
+    low, high = problem.default_anchor_box() if anchor_box is None else anchor_box
+    n = problem.num_unknowns
+    low, high = (np.broadcast_to(np.asarray(x, np.float64), (n,)) for x in (low, high))
+    return anchor_box_record(low, high, "unknowns")
+
+
+def anchors_meta(problem, args, **solve_kwargs) -> dict:
+    """The metadata entries of the anchors `solve_anchors(problem, args, ...,
+    **solve_kwargs)` draws, for `solve(..., meta=...)` when they are given explicitly:
+    `anchor_box` (`{"low", "high", "units"}`, units "scaled" or "unknowns", or
+    `{"function"}` for a drawing function), `homotopy` and `scaled`."""
+    problem = as_problem(problem)
+    plan = _plan(
+        problem,
+        args,
+        solve_kwargs.get("homotopy", "auto"),
+        solve_kwargs.get("scaling", "auto"),
+        solve_kwargs.get("bounds"),
+    )
+    return {
+        "anchor_box": _box_record(problem, plan, solve_kwargs.get("anchor_box")),
+        "homotopy": plan.name,
+        "scaled": plan.scaling is not None,
+    }
 
 
 def solve_anchors(problem, args, num_anchors: int, key, **solve_kwargs) -> jax.Array:

@@ -3,6 +3,7 @@ all, written as it goes and resumable."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -16,9 +17,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
 
+from . import _schema
 from ._cache import setup as _setup_compile_cache
 from ._files import check_writable, json_text, write_text
-from ._solve import SolveReport, solve, solve_anchors
+from ._problem import as_problem
+from ._progress import CompileFirstBar
+from ._solve import SolveReport, anchors_meta, solve, solve_anchors
 
 
 @dataclasses.dataclass
@@ -28,14 +32,15 @@ class SweepTable:
     **Attributes:**
 
     - `parameter`: the swept parameter's name.
-    - `rows`: dicts with the parameter value, `rank` (0 = lowest cost), `tf`, `cost`,
-        `count`, `kind`, `residual`, and `qf_0`, `qf_1`, ...
+    - `rows`: dicts with the parameter value, `rank` (0 = lowest cost), `t_f`, `cost`,
+        `count`, `kind`, `residual`, and `q_f` (a list, named by the metadata's
+        `coordinate_names`): the output schema's sweep row (`docs/schema.json`).
     - `summaries`: per value: `anchors`, `reached`, `results`, and `solutions_w`, the
         unknowns of each solution (what a resumed continuation sweep starts from).
     - `reports`: the `SolveReport` of each value tracked in this call (values read back
         by a resumed sweep have none).
-    - `meta`: the settings the sweep was run with (`sweep` fills it; a resumed sweep must
-        match them).
+    - `meta`: the output schema's metadata block (`sweep` fills it), with the sweep's
+        `parameter`, `values` and `settings` (what a resumed sweep must match).
     """
 
     parameter: str
@@ -48,14 +53,40 @@ class SweepTable:
         """The lowest-cost row of each parameter value."""
         return [r for r in self.rows if r["rank"] == 0]
 
+    def summary(self) -> str:
+        """A plain-text table, one line per value: how many anchors reached a solution,
+        how many distinct solutions, and the lowest-cost one, its columns named as in the
+        output schema."""
+        units = self.meta.get("units") or {}
+        parameter = self.parameter
+        t_f = _schema.column(_schema.FINAL_TIME, units.get(_schema.FINAL_TIME))
+        lines = [
+            f"{_schema.column(parameter, units.get(parameter)):>10} {'reached':>9} "
+            f"{'distinct':>8} {t_f:>10} {'cost':>12}  kind"
+        ]
+        best = {row[parameter]: row for row in self.best()}
+        for summary in self.summaries:
+            value = summary[parameter]
+            distinct = sum(1 for row in self.rows if row[parameter] == value)
+            row = best.get(value)
+            found = (
+                f"{row['t_f']:>10.6f} {row['cost']:>12.6g}  {row['kind']}" if row else "no solution"
+            )
+            reached = f"{summary['reached']:>4}/{summary['anchors']:<4}"
+            lines.append(f"{value:>10g} {reached} {distinct:>8} {found}")
+        return "\n".join(lines)
+
     def csv_text(self) -> str:
-        """The rows as CSV text (only the parameter's name in the header when empty)."""
-        if not self.rows:
-            return f"{self.parameter}\n"
+        """The rows as CSV text: one column per name of the schema's sweep row, with its
+        unit (`t_f [s]`), and `q_f` in one column per coordinate (`q_f[x0] [m]`, ...).
+        The metadata block is the JSON's (`to_json`), written next to the CSV."""
+        header = _schema.csv_header(self.parameter, self.meta, self.rows)
         buffer = io.StringIO(newline="")
-        writer = csv.DictWriter(buffer, fieldnames=list(self.rows[0].keys()))
+        writer = csv.DictWriter(buffer, fieldnames=header)
         writer.writeheader()
-        writer.writerows(self.rows)
+        writer.writerows(
+            dict(zip(header, _schema.csv_values(row, self.parameter))) for row in self.rows
+        )
         return buffer.getvalue()
 
     def to_csv(self, path) -> Path:
@@ -80,13 +111,14 @@ class SweepTable:
 
     @classmethod
     def from_json(cls, path) -> SweepTable:
-        """A table written by `to_json` (without `reports`). Raises a one-line
+        """A table written by `to_json` (without `reports`); rows written with the names of
+        schema 1 (`tf`, `qf_0`, ...) are read in this schema's. Raises a one-line
         `ValueError` for a file that is not one."""
         try:
             payload = json.loads(Path(path).read_text())
             table = cls(
                 parameter=payload["parameter"],
-                rows=list(payload["rows"]),
+                rows=[_schema.upgrade_row(row) for row in payload["rows"]],
                 summaries=list(payload["summaries"]),
                 reports=[],
                 meta=dict(payload.get("meta", {})),
@@ -159,7 +191,9 @@ def sweep(
     - `continuation`: also start from the previous value's solutions (natural-parameter
         continuation): they replace the first anchors of the next value's draw, so the
         batch shape, and the compiled program, stay the same.
-    - `progress`: show a progress bar.
+    - `progress`: show a progress bar of the values (tqdm, on stderr or in the
+        notebook). It says "compiling …" until the first value is solved, and times the
+        work from there.
     - `out`: a CSV path. The table is written there (and as JSON next to it, `.json`)
         after every value, atomically, so an interrupted sweep keeps what it finished.
         Both paths are checked before the first value is solved.
@@ -167,7 +201,8 @@ def sweep(
         sweep's settings (values, anchors, key, continuation, `solve_kwargs`, `meta`)
         must be those it was written with; the result is the one an uninterrupted sweep
         gives.
-    - `meta`: more settings to record in the JSON (e.g. the command that ran it).
+    - `meta`: more entries for the metadata block (e.g. the command and seed that ran
+        it), recorded in the settings too.
     - `solve_kwargs`: passed on to `solve`.
 
     **Returns:** a `SweepTable`.
@@ -175,8 +210,6 @@ def sweep(
     Raises a one-line `ValueError` for an output that cannot be written, or a `resume`
     from a file with other settings.
     """
-    from tqdm.auto import tqdm
-
     _setup_compile_cache()  # once per process, before the first compile: `use_compile_cache`
     key = jax.random.PRNGKey(0) if key is None else key
     values = list(values)
@@ -187,53 +220,67 @@ def sweep(
         json_path = check_writable(csv_path.with_suffix(".json"), "sweep output")
     elif resume:
         raise ValueError("sweep: `resume` needs `out`, the file to resume")
+    block = _metadata(problem, make_args, values, parameter, num_anchors, solve_kwargs, meta)
     if resume and json_path.exists():
         table = _resumed(json_path, settings)
+        table.meta = block | {"settings": settings}
     else:
-        table = SweepTable(parameter, [], [], [], {"settings": settings})
+        table = SweepTable(parameter, [], [], [], block | {"settings": settings})
     rows, summaries, reports = table.rows, table.summaries, table.reports
     finished = {s[parameter] for s in summaries}
     previous = [np.asarray(w) for w in summaries[-1]["solutions_w"]] if summaries else []
-    bar = tqdm(values, desc=f"sweep over {parameter}", disable=not progress)
-    for i, value in enumerate(bar):
-        if float(value) in finished:
-            continue
-        args = make_args(value)
-        anchors = solve_anchors(
-            problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
-        )
-        if continuation and previous:
-            seeds = np.stack(previous)[:num_anchors]
-            anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
-        kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
-        report = solve(problem, args, anchors=anchors, **kwargs)
-        reports.append(report)
-        previous = [s.w for s in report.solutions]
-        summaries.append(
-            {
-                parameter: float(value),
-                "anchors": report.anchors,
-                "reached": report.reached,
-                "results": report.results,
-                "solutions_w": [np.asarray(s.w).tolist() for s in report.solutions],
-            }
-        )
-        for rank, s in enumerate(report.solutions):
-            row = {
-                parameter: float(value),
-                "rank": rank,
-                "tf": s.t_f,
-                "cost": s.cost,
-                "count": s.count,
-                "kind": s.kind,
-                "residual": s.residual,
-            }
-            row.update({f"qf_{j}": float(x) for j, x in enumerate(s.q_f)})
-            rows.append(row)
-        if csv_path is not None:
-            # JSON last: it is what a resumed sweep reads, so it never runs ahead of the CSV.
-            table.to_csv(csv_path)
-            table.to_json(json_path)
-        if report.best is not None:
-            bar.set_postfix(tf=f"{report.best.t_f:.4f}", found=len(report.solutions))
+    done = sum(1 for v in values if float(v) in finished)
+    bar = CompileFirstBar(len(values), f"sweep over {parameter}", "value", done)
+    with contextlib.closing(bar) if progress else contextlib.nullcontext():
+        for i, value in enumerate(values):
+            if float(value) in finished:
+                continue
+            args = make_args(value)
+            anchors = solve_anchors(
+                problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
+            )
+            if continuation and previous:
+                seeds = np.stack(previous)[:num_anchors]
+                anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
+            kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
+            report = solve(problem, args, anchors=anchors, meta=_report_meta(block), **kwargs)
+            reports.append(report)
+            previous = [s.w for s in report.solutions]
+            summaries.append(
+                {
+                    parameter: float(value),
+                    "anchors": report.anchors,
+                    "reached": report.reached,
+                    "results": report.results,
+                    "solutions_w": [np.asarray(s.w).tolist() for s in report.solutions],
+                }
+            )
+            for rank, s in enumerate(report.solutions):
+                rows.append(_schema.sweep_row(parameter, value, rank, s))
+            if csv_path is not None:
+                # JSON last: it is what a resumed sweep reads, so it never runs ahead of the CSV.
+                table.to_csv(csv_path)
+                table.to_json(json_path)
+            done += 1
+            if progress:
+                if report.best is not None:
+                    bar.set_postfix(t_f=f"{report.best.t_f:.4f}", found=len(report.solutions))
+                bar.update(done)
     return table
+
+
+def _metadata(problem, make_args, values, parameter, num_anchors, solve_kwargs, meta) -> dict:
+    # The sweep's metadata block, before any work: what every value's solve shares.
+    problem = as_problem(problem)
+    drawn = anchors_meta(problem, make_args(values[0]), **solve_kwargs) if values else {}
+    block = _schema.problem_metadata(problem, anchors=num_anchors, **drawn)
+    block = _schema.merge(block, meta)
+    block["parameter"] = parameter
+    block["values"] = [float(v) for v in values]
+    return block
+
+
+def _report_meta(block: dict) -> dict:
+    # What each value's report takes from the sweep's block: the caller's entries and the
+    # box its anchors come from.
+    return {k: block[k] for k in ("command", "problem", "example", "seed", "anchor_box")}

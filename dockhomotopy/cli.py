@@ -42,8 +42,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
+# `--quiet` sets this: no progress bars or messages on stderr, only errors.
+_quiet = False
+
+
 def _log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
+    if not _quiet:
+        print(message, file=sys.stderr, flush=True)
 
 
 # ----------------------------------------------------------------------------- argument types
@@ -172,17 +177,13 @@ def _run_solve(ns) -> int:
     problem, args, label = _example(ns.example, ns.beta)
     check_solve_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
-    report, _, _ = timed_solve(label, problem, args, ns.anchors, key, _log)
+    beta = (45.0 if ns.beta is None else ns.beta) if ns.example == 1 else None
+    meta = {"command": "solve", "example": ns.example, "beta_deg": beta, "seed": ns.seed}
+    report, _, _ = timed_solve(
+        label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet
+    )
     if ns.json:
-        meta = {
-            "command": "solve",
-            "version": dh.__version__,
-            "example": ns.example,
-            "beta_deg": (45.0 if ns.beta is None else ns.beta) if ns.example == 1 else None,
-            "seed": ns.seed,
-            "unknown_names": list(problem.unknown_names),
-        }
-        print(json_text({"meta": meta} | report.to_dict()))
+        print(report.to_json())
     else:
         print(label)
         print(report.summary())
@@ -230,7 +231,7 @@ def _run_sweep(ns) -> int:
             num_anchors=ns.anchors,
             key=jax.random.PRNGKey(ns.seed),
             continuation=ns.continuation,
-            progress=True,
+            progress=not ns.quiet,
             out=out,
             resume=ns.resume,
             meta=meta,
@@ -241,14 +242,7 @@ def _run_sweep(ns) -> int:
             f"{kept} of {len(values)} beta values finished are in {out} and {json_path}; "
             "--resume goes on from there"
         ) from None
-    best = {row["beta_deg"]: row for row in table.best()}
-    print(f"{'beta [deg]':>10} {'reached':>9} {'distinct':>8} {'t_f [s]':>10} {'cost':>12}  kind")
-    for summary in table.summaries:
-        beta = summary["beta_deg"]
-        distinct = sum(1 for row in table.rows if row["beta_deg"] == beta)
-        row = best.get(beta)
-        found = f"{row['tf']:>10.6f} {row['cost']:>12.6g}  {row['kind']}" if row else "no solution"
-        print(f"{beta:>10g} {summary['reached']:>4}/{summary['anchors']:<4} {distinct:>8} {found}")
+    print(table.summary())
     _log(f"wrote {out} and {json_path}")
     if ns.plot is not None:
         from . import plot
@@ -320,7 +314,7 @@ def _run_reproduce(ns) -> int:
     for name in names + [_paper.ZERO_CURVE_FILENAME] + animations:
         check_writable(out / name, "--out")
     num = ns.anchors if ns.anchors is not None else (QUICK_ANCHORS if ns.quick else DEFAULT_ANCHORS)
-    report = dh.reproduce(num, seed=ns.seed, quick=ns.quick, log=_log)
+    report = dh.reproduce(num, seed=ns.seed, quick=ns.quick, log=_log, progress=not ns.quiet)
     out.mkdir(parents=True, exist_ok=True)
     _log(f"[6/{STAGES}] figures")
     start = time.perf_counter()
@@ -362,6 +356,11 @@ def _common_options(p, anchors_default, anchors_help) -> None:
         help="do not keep compiled solvers on disk (default: kept in $DOCKHOMOTOPY_CACHE_DIR "
         "or ~/.cache/dockhomotopy/jax; DOCKHOMOTOPY_CACHE=0 is the same; a JAX cache you "
         "configured yourself stays on)",
+    )
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bars or messages on stderr, only errors (results still go to stdout)",
     )
 
 
@@ -408,8 +407,10 @@ def _add_solve(p) -> None:
     p.add_argument(
         "--json",
         action="store_true",
-        help="print one JSON object (anchors, reached, results per code, solutions "
-        "sorted by cost with tf, cost, qf, count, residual, kind) instead of a table",
+        help="print one JSON object (meta: version, example, beta, seed, anchor box, "
+        "homotopy, names and units; anchors, reached, results per code, solutions sorted "
+        "by cost with t_f, cost, q_f, w, count, residual, kind) instead of a table; the "
+        "schema is docs/schema.json",
     )
     p.add_argument(
         "--plot",
@@ -595,6 +596,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ns = parser.parse_args(argv)
     except SystemExit as e:  # --help, --version and argument errors
         return e.code if isinstance(e.code, int) else 0
+    global _quiet
+    _quiet = ns.quiet
     stop = _Interrupts()
     try:
         _cache.setup(enabled=not ns.no_cache, warn=lambda m: _log(f"dockhomotopy: warning: {m}"))

@@ -443,7 +443,7 @@ def zero_curve(
     return fig
 
 
-def solution_histogram(report, field: str = "tf", ax: Axes | None = None, *, bins=30) -> Figure:
+def solution_histogram(report, field: str = "t_f", ax: Axes | None = None, *, bins=30) -> Figure:
     """Where the anchors' curves led: each verified path's final time or cost, as a histogram.
 
     Only paths that reached a verified solution are counted (each contributes the value of
@@ -453,7 +453,8 @@ def solution_histogram(report, field: str = "tf", ax: Axes | None = None, *, bin
     **Arguments:**
 
     - `report`: a [`dockhomotopy.SolveReport`][].
-    - `field`: "tf" (final time) or "cost".
+    - `field`: "t_f" (final time) or "cost", as the output schema names them ("tf", the
+        name before the schema, is read as "t_f").
     - `ax`: draw into this axes; default a new figure.
     - `bins`: as for `matplotlib.axes.Axes.hist`.
 
@@ -461,13 +462,14 @@ def solution_histogram(report, field: str = "tf", ax: Axes | None = None, *, bin
 
     The Matplotlib `Figure`.
     """
-    attribute = {"tf": "t_f", "cost": "cost"}.get(field)
+    field = {"tf": "t_f"}.get(field, field)
+    attribute = {"t_f": "t_f", "cost": "cost"}.get(field)
     if attribute is None:
-        raise ValueError(f"solution_histogram: field must be 'tf' or 'cost', got {field!r}")
+        raise ValueError(f"solution_histogram: field must be 't_f' or 'cost', got {field!r}")
     values = np.concatenate(
         [np.full(s.count, getattr(s, attribute)) for s in report.solutions] or [np.zeros(0)]
     )
-    label = {"tf": _TF_LABEL, "cost": _COST_LABEL}[field]
+    label = {"t_f": _TF_LABEL, "cost": _COST_LABEL}[field]
     fig, ax = _axes(ax, (6.5, 4.0))
     if values.size:
         # Roots are discrete values: centre the bins on the data, even when all agree.

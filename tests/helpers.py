@@ -1,8 +1,25 @@
 """Shared comparisons for the tests."""
 
+import json
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+# The output schema the docs publish (docs/schema.json).
+OUTPUT_SCHEMA = Path(__file__).resolve().parents[1] / "docs" / "schema.json"
+
+
+def validate_output(payload, kind):
+    """Checks a JSON output against the published schema's definition `kind` ("report",
+    "sweep_table" or "reproduce_results"); raises `jsonschema.ValidationError` if it fails."""
+    import jsonschema
+
+    schema = json.loads(OUTPUT_SCHEMA.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    sub = {"$schema": schema["$schema"], "$defs": schema["$defs"], "$ref": f"#/$defs/{kind}"}
+    jsonschema.Draft202012Validator(sub).validate(payload)
 
 
 def central_difference_jacobian(fn, x, eps=1e-6):

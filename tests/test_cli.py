@@ -16,6 +16,8 @@ import pytest
 import dockhomotopy as dh
 from dockhomotopy import _paper, cli
 
+from .helpers import validate_output
+
 MIN_PNG_BYTES = 5_000
 # Example 1's lowest-cost final times in the paper's model (every anchor reaches them).
 TF_BETA45 = 0.976946
@@ -30,22 +32,36 @@ def run(argv):
 
 
 @pytest.fixture(scope="module")
-def solve_json():
+def solve_run():
     code, out, err = run(["solve", "--example", "1", "--anchors", "8", "--json"])
     assert code == 0, err
-    return json.loads(out)
+    return json.loads(out), err
+
+
+@pytest.fixture(scope="module")
+def solve_json(solve_run):
+    return solve_run[0]
 
 
 def test_solve_json(solve_json):
     payload = solve_json
+    validate_output(payload, "report")
     assert {"anchors", "reached", "results", "solutions"} <= payload.keys()
     assert payload["anchors"] == 8
     assert 1 <= payload["reached"] <= 8
-    # What ran: the same names results.json uses (version, seed), and the unknowns' names.
+    # What ran: the metadata block every output carries, with the names and units.
     meta = payload["meta"]
     assert meta["command"] == "solve" and meta["example"] == 1 and meta["beta_deg"] == 45.0
-    assert meta["version"] == dh.__version__ and meta["seed"] == 0
-    assert meta["unknown_names"] == dh.example1()[0].unknown_names
+    assert meta["version"] == dh.__version__ and meta["seed"] == 0 and meta["anchors"] == 8
+    assert meta["schema_version"] == 2 and meta["homotopy"] == "fixed-point"
+    problem = dh.example1()[0]
+    assert meta["unknown_names"] == problem.unknown_names
+    assert meta["coordinate_names"] == ["x0", "y0", "theta1", "theta2", "theta3"]
+    assert meta["units"]["t_f"] == "s" and meta["units"]["theta1"] == "rad"
+    assert meta["units"]["qdot0[x0]"] == "m/s"
+    low, high = problem.default_anchor_box()
+    box = meta["anchor_box"]
+    assert box["units"] == "unknowns" and box["low"] == list(low) and box["high"] == list(high)
     assert payload["homotopy"] == "fixed-point"
     # Every anchor ends with exactly one outcome.
     assert sum(payload["results"].values()) == 8
@@ -56,11 +72,20 @@ def test_solve_json(solve_json):
     assert costs == sorted(costs)
     assert sum(s["count"] for s in solutions) == payload["reached"]
     for s in solutions:
-        assert {"tf", "cost", "qf", "count", "residual", "kind"} <= s.keys()
-        assert len(s["qf"]) == 5
-        assert s["tf"] > 0
+        assert len(s["q_f"]) == 5 and len(s["w"]) == 9
+        assert s["t_f"] > 0 and s["t_f"] == s["w"][-1]
     assert solutions[0]["residual"] <= 1e-10
-    assert solutions[0]["tf"] == pytest.approx(TF_BETA45, abs=1e-5)
+    assert solutions[0]["t_f"] == pytest.approx(TF_BETA45, abs=1e-5)
+
+
+def test_solve_shows_progress_unless_quiet(solve_run):
+    # The bar goes to stderr: "compiling …" first, then paths finished over the total.
+    _, err = solve_run
+    assert "tracking paths: compiling …" in err
+    assert "8/8" in err and "end game" in err
+    code, out, err = run(["solve", "--example", "1", "--anchors", "8", "--quiet"])
+    assert code == 0 and err == ""
+    assert out.splitlines()[0].startswith("Example 1")
 
 
 def test_solve_beta_and_text_output(solve_json):
@@ -71,14 +96,16 @@ def test_solve_beta_and_text_output(solve_json):
     assert code == 0, err
     payload = json.loads(out)
     best = payload["solutions"][0]
-    assert best["tf"] == pytest.approx(TF_BETA_M135, abs=1e-5)
+    assert best["t_f"] == pytest.approx(TF_BETA_M135, abs=1e-5)
     code, text, err = run(argv)
     assert code == 0, err
+    # The text's columns have the JSON's names, with units.
+    assert text.splitlines()[2].split()[:4] == ["#", "t_f", "[s]", "cost"]
     rows = [line.split() for line in text.splitlines()[3:]]
     assert len(rows) == len(payload["solutions"])
     for row, s in zip(rows, payload["solutions"]):
         assert [float(row[1]), float(row[2]), int(row[3]), row[5]] == [
-            pytest.approx(s["tf"], abs=1e-6),
+            pytest.approx(s["t_f"], abs=1e-6),
             pytest.approx(s["cost"], abs=1e-6),
             s["count"],
             s["kind"],
@@ -150,8 +177,8 @@ def test_bad_arguments(argv, message, tmp_path, monkeypatch):
     "command, options",
     [
         ("reproduce", ["--out", "--anchors", "--seed", "--quick", "--animate"]),
-        ("solve", ["--example", "--beta", "--anchors", "--seed", "--json", "--plot", "--animate"]),
-        ("sweep", ["--beta", "--anchors", "--seed", "--continuation", "--out", "--plot"]),
+        ("solve", ["--example", "--beta", "--seed", "--json", "--plot", "--animate", "--quiet"]),
+        ("sweep", ["--beta", "--anchors", "--continuation", "--out", "--plot", "--quiet"]),
     ],
 )
 def test_help(command, options):
@@ -194,15 +221,29 @@ def test_sweep_writes_csv_and_json(solve_json, tmp_path):
     assert code == 0, err
     with out.open() as f:
         rows = list(csv.DictReader(f))
-    header = ["beta_deg", "rank", "tf", "cost", "count", "kind", "residual"]
-    assert list(rows[0].keys()) == header + [f"qf_{j}" for j in range(5)]
+    # The schema's names with their units; q_f spread over the robot's coordinates.
+    header = ["beta_deg", "rank", "t_f [s]", "cost", "count", "kind", "residual"]
+    coordinates = ["q_f[x0] [m]", "q_f[y0] [m]"] + [f"q_f[theta{i}] [rad]" for i in (1, 2, 3)]
+    assert list(rows[0].keys()) == header + coordinates
     assert {float(r["beta_deg"]) for r in rows} == {40.0, 45.0}
     best45 = [r for r in rows if float(r["beta_deg"]) == 45.0 and r["rank"] == "0"]
-    assert float(best45[0]["tf"]) == pytest.approx(TF_BETA45, abs=1e-5)
+    assert float(best45[0]["t_f [s]"]) == pytest.approx(TF_BETA45, abs=1e-5)
     payload = json.loads(out.with_suffix(".json").read_text())
+    validate_output(payload, "sweep_table")
     assert payload["parameter"] == "beta_deg" and len(payload["summaries"]) == 2
+    meta = payload["meta"]
+    assert meta["command"] == "sweep" and meta["seed"] == 0 and meta["values"] == [40.0, 45.0]
+    assert meta["coordinate_names"] == ["x0", "y0", "theta1", "theta2", "theta3"]
+    # The CSV holds the JSON's rows.
+    for row, record in zip(rows, payload["rows"]):
+        assert float(row["t_f [s]"]) == record["t_f"] and row["kind"] == record["kind"]
+        assert [float(row[c]) for c in coordinates] == record["q_f"]
     assert png.stat().st_size > MIN_PNG_BYTES
-    assert len(stdout.strip().splitlines()) == 3  # header and one line per beta
+    lines = stdout.strip().splitlines()
+    assert len(lines) == 3  # header and one line per beta
+    assert lines[0].split()[:3] == ["beta_deg", "reached", "distinct"] and "t_f [s]" in lines[0]
+    # The bar's first estimate is not the compile's: it says so, then times the rest.
+    assert "sweep over beta_deg: compiling …" in err
 
 
 @pytest.mark.parametrize(
@@ -360,13 +401,21 @@ def test_reproduce_results_json(reproduced):
         assert report["solutions"], f"{key}: no solution reached"
         assert report["solutions"][0]["residual"] <= 1e-10
     # What the notes explain: beta = 45 deg gives the number printed under beta = -135 deg.
-    best45 = cases["example1_beta45"]["report"]["solutions"][0]["tf"]
+    validate_output(payload, "reproduce_results")
+    assert payload["meta"]["command"] == "reproduce" and payload["meta"]["quick"]
+    for case in cases.values():
+        meta = case["report"]["meta"]
+        assert meta["command"] == "reproduce" and meta["seed"] == payload["meta"]["seed"]
+        assert meta["problem"] == case["label"] and meta["anchor_box"] is not None
+    assert cases["example1_beta-135"]["report"]["meta"]["beta_deg"] == -135.0
+    assert cases["example3"]["report"]["meta"]["anchor_box"]["units"] == "scaled"
+    best45 = cases["example1_beta45"]["report"]["solutions"][0]["t_f"]
     assert best45 == pytest.approx(_paper.EXAMPLE1_BETA_M135.printed_tf, abs=1.5e-3)
     assert not cases["example1_beta45"]["matches_paper"]
     square = payload["example2_square_system"]
     assert square["rank"] == 5 and square["num_conditions"] == 6
     assert square["dependent"] == ["G[psi]"]
-    paper = [p for p in square["curve"] if p["tf"] == _paper.EXAMPLE2.printed_tf]
+    paper = [p for p in square["curve"] if p["t_f"] == _paper.EXAMPLE2.printed_tf]
     assert paper and paper[0]["residual"] <= 1e-10
     # Problem 2 runs the bounded homotopy, and says so; its answers at a bound are counted
     # apart from the roots, never among the solutions.
@@ -400,12 +449,12 @@ def test_reproduce_prints_the_report(reproduced):
         best = case["report"]["solutions"][0]
         assert line.startswith(case["label"])
         cells = line[len(case["label"]) :].split()
-        assert float(cells[2]) == pytest.approx(best["tf"], abs=1e-6)
+        assert float(cells[2]) == pytest.approx(best["t_f"], abs=1e-6)
         assert float(cells[3]) == pytest.approx(best["cost"], abs=1e-4)
         assert cells[4] == best["kind"]
         assert cells[5] == f"{case['report']['reached']}/{case['report']['anchors']}"
         assert cells[0] == str(case["figure"])
-        assert (cells[1] == "-") == (case["paper_tf"] is None)
+        assert (cells[1] == "-") == (case["paper_t_f"] is None)
         assert f"| {case['label']} |" in markdown
     for name in REPRODUCE_FILES:
         assert f"({name})" in markdown

@@ -163,7 +163,7 @@ def test_animate_rejects_bad_input(example1, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("field", ["tf", "cost"])
+@pytest.mark.parametrize("field", ["t_f", "tf", "cost"])
 def test_solution_histogram(example1, field, tmp_path):
     _, _, report = example1
     fig = plot.solution_histogram(report, field=field)
@@ -171,11 +171,11 @@ def test_solution_histogram(example1, field, tmp_path):
     ax = fig.axes[0]
     heights = sum(patch.get_height() for patch in ax.patches)
     assert heights == report.reached
-    value = report.best.t_f if field == "tf" else report.best.cost
+    value = report.best.cost if field == "cost" else report.best.t_f
     (vline,) = [line for line in ax.get_lines() if line.get_ls() == "--"]
     assert vline.get_xdata()[0] == pytest.approx(value, rel=1e-12)
     assert f"{report.reached}/{report.anchors}" in ax.get_title()
-    assert ax.get_xlabel() == ("final time $t_f$ [s]" if field == "tf" else plot._COST_LABEL)
+    assert ax.get_xlabel() == (plot._COST_LABEL if field == "cost" else "final time $t_f$ [s]")
     assert ax.get_ylabel().startswith("anchors")
 
 

@@ -15,7 +15,7 @@ import pytest
 
 import dockhomotopy as dh
 from dockhomotopy._homotopy._implicit import forward_differentiable
-from tests.helpers import brown
+from tests.helpers import brown, validate_output
 
 
 class BrownProblem(dh.AbstractProblem):
@@ -116,15 +116,31 @@ def test_report_serialises(example1_report):
     _, _, report = example1_report
     d = report.to_dict()
     assert set(d) >= {"anchors", "reached", "results", "solutions"}
-    assert set(d["solutions"][0]) >= {"tf", "cost", "qf", "count", "residual", "kind"}
-    assert "t_f" in report.summary()
+    validate_output(json.loads(report.to_json()), "report")
+    assert set(d["solutions"][0]) >= {"t_f", "cost", "q_f", "w", "count", "residual", "kind"}
+    assert d["meta"]["command"] is None and d["meta"]["anchor_box"]["units"] == "unknowns"
+    assert "t_f [s]" in report.summary()
 
 
 def test_deterministic_for_a_key():
     p = BrownProblem()
     a = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(3), classify=False)
-    b = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(3), classify=False)
-    np.testing.assert_array_equal(np.asarray(a.track.value), np.asarray(b.track.value))
+    # Progress is told from Python between the tracker's compiled calls: no result changes.
+    calls = []
+    b = dh.solve(
+        p,
+        brown_args(),
+        num_anchors=8,
+        key=jax.random.PRNGKey(3),
+        classify=False,
+        progress=lambda *told: calls.append(told),
+    )
+    for x, y in zip(jax.tree.leaves(a.track), jax.tree.leaves(b.track)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert calls and calls[-1] == (8, 8) and {total for _, total in calls} == {8}
+    assert [done for done, _ in calls] == sorted(done for done, _ in calls)
+    with pytest.raises(ValueError, match="progress must be True, False or a function"):
+        dh.solve(p, brown_args(), num_anchors=8, progress="yes")
     c = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(4), classify=False)
     assert not np.array_equal(np.asarray(a.track.value), np.asarray(c.track.value))
 
@@ -166,7 +182,12 @@ def test_solve_a_problem_that_is_not_docking():
     (index_b,) = [i for i, s in enumerate(report.solutions) if s is b]
     assert a.related == [(index_b, "winding")]
     payload = json.loads(report.to_json())
-    assert [s["tf"] for s in payload["solutions"]] == [None, None]
+    assert [s["t_f"] for s in payload["solutions"]] == [None, None]
+    # A problem that states no units, with explicit anchors: no box, the unknowns' names.
+    validate_output(payload, "report")
+    meta = payload["meta"]
+    assert meta["anchor_box"] is None and meta["units"] == {}
+    assert meta["coordinate_names"] == meta["unknown_names"] == ["r", "theta"]
 
 
 def test_a_problem_of_the_earlier_interface_warns_and_means_the_same():
@@ -254,13 +275,15 @@ def test_sweep_table(tmp_path):
     # Continuation: the c = 0 root (1, ..., 1) seeded the c = 0.1 run.
     assert table.reports[1].track.value.shape == (8, 5)
     np.testing.assert_allclose(
-        np.asarray(table.reports[1].track.value[0]), best[1]["qf_0"], atol=0.5
+        np.asarray(table.reports[1].track.value[0]), best[1]["q_f"][0], atol=0.5
     )
     csv_path = table.to_csv(tmp_path / "sweep.csv")
     header = csv_path.read_text().splitlines()[0].split(",")
-    assert header[:4] == ["c", "rank", "tf", "cost"]
+    assert header == ["c", "rank", "t_f", "cost", "count", "kind", "residual"] + [
+        f"q_f[w[{j}]]" for j in range(5)
+    ]
     assert len(csv_path.read_text().splitlines()) == 1 + len(table.rows)
-    assert '"rows"' in table.to_json(tmp_path / "sweep.json")
+    validate_output(json.loads(table.to_json(tmp_path / "sweep.json")), "sweep_table")
 
 
 def _brown_sweep(tmp_path, values, fail_at=None, **kwargs):
@@ -304,6 +327,28 @@ def test_sweep_keeps_what_finished_and_resumes(tmp_path):
         _brown_sweep(tmp_path, values, resume=True, num_anchors=8)
 
 
+def test_a_sweep_written_with_the_old_names_resumes(tmp_path):
+    # Schema 1 wrote `tf`, `qf_0`, ... and a metadata block of the settings alone: such a
+    # file is read in this schema's names, and a resumed sweep ends as an uninterrupted one.
+    values = [0.0, 0.05, 0.1]
+    whole = _brown_sweep(tmp_path / "whole", values)
+    with pytest.raises(KeyboardInterrupt):
+        _brown_sweep(tmp_path, values, fail_at=0.1)
+    path = tmp_path / "sweep.json"
+    payload = json.loads(path.read_text())
+    for row in payload["rows"]:
+        row["tf"] = row.pop("t_f")
+        row.update({f"qf_{j}": x for j, x in enumerate(row.pop("q_f"))})
+    payload["meta"] = {"settings": payload["meta"]["settings"]}
+    path.write_text(json.dumps(payload))
+    old = dh.SweepTable.from_json(path)
+    assert old.rows and old.rows == whole.rows[: len(old.rows)]
+    resumed = _brown_sweep(tmp_path, values, resume=True)
+    assert resumed.rows == whole.rows and len(resumed.reports) == 1
+    assert (tmp_path / "sweep.csv").read_text() == (tmp_path / "whole" / "sweep.csv").read_text()
+    validate_output(json.loads(path.read_text()), "sweep_table")
+
+
 def test_sweep_outputs_are_checked_before_any_work(tmp_path, monkeypatch):
     (tmp_path / "sweep.json").mkdir()
     (tmp_path / "sweep.csv").write_text("old\n")
@@ -316,7 +361,8 @@ def test_sweep_outputs_are_checked_before_any_work(tmp_path, monkeypatch):
 
 
 def test_an_interrupted_write_leaves_the_old_file(tmp_path, monkeypatch):
-    table = dh.SweepTable("c", [{"c": 0.0, "rank": 0, "tf": 1.0}], [], [])
+    row = {"c": 0.0, "rank": 0, "t_f": 1.0, "cost": 2.0, "count": 1, "kind": "unchecked"}
+    table = dh.SweepTable("c", [row | {"residual": 0.0, "q_f": [1.0]}], [], [])
     path = table.to_csv(tmp_path / "sweep.csv")
     old = path.read_text()
 

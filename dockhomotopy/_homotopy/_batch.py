@@ -211,12 +211,15 @@ _run_pool_jit = eqx.filter_jit(run_pool)
 _TIER_RATIO = 8
 
 
-def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int, stop=None) -> TrackResult:
+def run_tiers(
+    solver, homotopy, anchors, args, width: int, chunk: int, stop=None, report=None
+) -> TrackResult:
     """The batch in pools of shrinking width: when only stragglers are left in a pool, they
     move to one `_TIER_RATIO` times narrower (compiled once per width, when first needed).
 
     Control comes back to the host about every `_CALL_SECONDS`; then a pending Ctrl-C is
-    raised, and `Stopped` is raised once `stop` (a `threading.Event`) is set."""
+    raised, `Stopped` is raised once `stop` (a `threading.Event`) is set, and
+    `report(finished)` is called with how many of the anchors' paths have ended."""
     # Every pool, and the start and end of the batch, runs a multiple of LANES lanes: the
     # anchors are padded with copies of the last, and the pools' widths rounded up.
     num = anchors.shape[0]
@@ -248,6 +251,8 @@ def run_tiers(solver, homotopy, anchors, args, width: int, chunk: int, stop=None
             more = bool(more)
             if stop is not None and stop.is_set():
                 raise Stopped()
+            if report is not None:  # on the host, between compiled calls: no callback
+                report(int(np.count_nonzero(np.asarray(ended)[:num])))
             factor = _CALL_SECONDS / max(time.perf_counter() - started, 1e-3)
             rounds = int(min(max(rounds * min(max(factor, 0.25), 4.0), 1), 2**30))
         ended = np.asarray(ended)
@@ -292,20 +297,32 @@ def _sharded(solver, homotopy, anchors, args, width, chunk, devices):
     return jax.tree_util.tree_map(lambda x: x[:num], out)
 
 
-def _per_device(solver, homotopy, anchors, args, width, chunk, devices):
+def _per_device(solver, homotopy, anchors, args, width, chunk, devices, report=None):
     # Concrete inputs: each device tracks a contiguous share in its own shrinking pools,
     # driven from its own host thread (JAX releases the GIL while a program runs).
     shares = [idx for idx in np.array_split(np.arange(anchors.shape[0]), len(devices)) if idx.size]
     dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
 
     stop = threading.Event()
+    finished, lock = [0] * len(shares), threading.Lock()
+
+    def share_report(i):
+        if report is None:
+            return None
+
+        def tell(count):
+            with lock:  # each thread reports its share; the sum is the batch's
+                finished[i] = count
+                report(sum(finished))
+
+        return tell
 
     def run(i):
         device = devices[i]
         with jax.default_device(device):  # thread-local: the pools' own arrays live here
             share = jax.device_put(anchors[shares[i]], device)
             hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
-            return run_tiers(solver, hom, share, args_i, width, chunk, stop)
+            return run_tiers(solver, hom, share, args_i, width, chunk, stop, share_report(i))
 
     pool = ThreadPoolExecutor(len(shares))
     try:
@@ -360,6 +377,7 @@ def track_batch(
     devices=None,
     fresh: bool = True,
     max_lanes: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TrackResult:
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
@@ -385,6 +403,11 @@ def track_batch(
         consecutive parts of this size, with the same result lane for lane, so that its
         memory stays bounded (most of a lane's memory is the end game's Jacobians).
         Default: 65536, or fewer to stay within a quarter of the available memory.
+    - `progress`: called as `progress(finished, N)` with how many paths have ended, from
+        Python between the tracker's compiled calls (about every quarter of a second; the
+        first call comes once the first compiled call, compile included, returns). It
+        changes no result. Not called under `jit` or `grad`, where the batch is one
+        compiled program.
 
     **Returns:**
 
@@ -398,6 +421,8 @@ def track_batch(
     width, chunk = _pool_size("width", width), _pool_size("chunk", chunk)
     if max_lanes is not None:
         max_lanes = _pool_size("max_lanes", max_lanes)
+    if progress is not None and not callable(progress):
+        raise ValueError(f"`progress` must be a function or None, got {progress!r}")
     solver = as_solver(solver, options)
     shape = np.shape(anchors)
     if len(shape) == 2 and not isinstance(anchors, jax.core.Tracer):
@@ -421,14 +446,16 @@ def track_batch(
     num, n = anchors.shape
     lanes = default_max_lanes(n, solver.record) if max_lanes is None else max_lanes
 
-    def part(anchors):
+    def part(anchors, before):
+        # `before`: the paths of the earlier parts, all ended.
+        tell = None if progress is None else (lambda count: progress(before + count, num))
         if len(devices) <= 1:
-            result = run_tiers(solver, pinned, anchors, args, width, chunk)
+            result = run_tiers(solver, pinned, anchors, args, width, chunk, report=tell)
         else:
-            result = _per_device(solver, pinned, anchors, args, width, chunk, devices)
+            result = _per_device(solver, pinned, anchors, args, width, chunk, devices, tell)
         return now.verify(result, anchors, solver.residual_tol) if fresh else result
 
-    parts = [part(anchors[i : i + lanes]) for i in range(0, num, lanes)]
+    parts = [part(anchors[i : i + lanes], i) for i in range(0, num, lanes)]
     return parts[0] if len(parts) == 1 else _concatenate(parts)
 
 

@@ -120,6 +120,26 @@ class ShootingProblem(AbstractProblem):
         """Which coordinates of q are angles: the robot's `angles`."""
         return tuple(self.robot.angles)
 
+    @property
+    def coordinate_names(self) -> list[str]:
+        """The names of q(t_f)'s entries: the robot's `coordinate_names`."""
+        return list(self.robot.coordinate_names)
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The robot's `coordinate_units`, each coordinate's rate per second for the
+        unknowns `qdot0[...]`, and "s" for t_f. The cost and the multipliers have the cost
+        unit of the Lagrangian, which is not stated (for the paper's φ = q̇ᵀq̇: m²/s, a
+        radian counted as a metre)."""
+        units = {}
+        for name, unit in zip(self.robot.coordinate_names, self.robot.coordinate_units):
+            if unit:
+                units[name] = unit
+                if f"qdot0[{name}]" in self.unknown_names:
+                    units[f"qdot0[{name}]"] = f"{unit}/s"
+        units["t_f"] = "s"
+        return units
+
     def admissible(self, w: Float[Array, " N"], args: PyTree) -> Bool[Array, ""]:
         """Whether the root moves forward in time: t_f > 0."""
         return self.final_time(w, args) > 0

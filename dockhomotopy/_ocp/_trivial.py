@@ -162,7 +162,7 @@ class TrivialDockingProblem(ShootingProblem):
         **Returns:**
 
         `(rank, points)`: the [`dockhomotopy.TerminalRank`][] at the solution, and the
-        points, dicts with `tf`, `cost` and `residual` (of all the conditions), sorted by
+        points, dicts with `t_f`, `cost` and `residual` (of all the conditions), sorted by
         t_f.
         """
         rank = terminal_rank(self.problem, qdot0, t_f, args)
@@ -190,6 +190,6 @@ class TrivialDockingProblem(ShootingProblem):
                 norm = float(norm)
                 if not (math.isfinite(norm) and norm <= tol):
                     break
-                points.append({"tf": float(t), "cost": float(cost), "residual": norm})
-        unique = {round(p["tf"], 12): p for p in points}
+                points.append({"t_f": float(t), "cost": float(cost), "residual": norm})
+        unique = {round(p["t_f"], 12): p for p in points}
         return rank, [unique[k] for k in sorted(unique)]

@@ -427,8 +427,12 @@ def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
         return run_tiers(solver, homotopy, anchors, *args, **kwargs)
 
     monkeypatch.setattr(_batch, "run_tiers", recorded)
-    parts = dh.track_batch(brown, anchors, max_lanes=64)
+    calls = []
+    parts = dh.track_batch(brown, anchors, max_lanes=64, progress=lambda *a: calls.append(a))
     assert sizes == [64, 64, 22]  # never more than 64 lanes' states at once
+    # Progress counts on over the parts, told between compiled calls, to the whole batch.
+    done = [d for d, _ in calls]
+    assert done == sorted(done) and {64, 128, 150} <= set(done) and calls[-1] == (150, 150)
     assert list(parts.result_names()) == list(whole.result_names())
     np.testing.assert_array_equal(
         np.asarray(parts.stats["num_jac"]), np.asarray(whole.stats["num_jac"])
