@@ -80,6 +80,7 @@ plugins:
 nav:
   - Home: index.md
   - The formulation: formulation.md
+  - Outputs and their schema: outputs.md
   - Notebooks:
       - Quick start: notebooks/01_quickstart.ipynb
       - The probability-one experiment: notebooks/02_probability_one.ipynb

@@ -4,7 +4,7 @@
 Every writer builds its records here, so a name is spelled in one place. The JSON Schema
 of these outputs is published as `docs/schema.json` (tests check the outputs against it);
 `docs/outputs.md` describes it, and what changed from the names written before it
-(`tf`, `qf`, `qf_0`, ..., read back by `upgrade_row` and `upgrade_solution`).
+(`tf`, `qf`, `qf_0`, ...; a sweep's rows in those names are read back by `upgrade_row`).
 """
 
 from __future__ import annotations
@@ -195,9 +195,3 @@ def upgrade_row(row: dict) -> dict:
             out[key] = value
     out[CONFIGURATION] = [qf[j] for j in sorted(qf)]
     return out
-
-
-def upgrade_solution(record: dict) -> dict:
-    """A solution record of schema 1 (`tf`, `qf`) in this schema's names."""
-    renames = {"tf": FINAL_TIME, "qf": CONFIGURATION}
-    return {renames.get(key, key): value for key, value in record.items()}

@@ -230,8 +230,10 @@ def sweep(
     finished = {s[parameter] for s in summaries}
     previous = [np.asarray(w) for w in summaries[-1]["solutions_w"]] if summaries else []
     done = sum(1 for v in values if float(v) in finished)
-    bar = CompileFirstBar(len(values), f"sweep over {parameter}", "value", done)
-    with contextlib.closing(bar) if progress else contextlib.nullcontext():
+    bar = None
+    if progress:
+        bar = CompileFirstBar(len(values), f"sweep over {parameter}", "value", done)
+    with contextlib.closing(bar) if bar else contextlib.nullcontext():
         for i, value in enumerate(values):
             if float(value) in finished:
                 continue
@@ -262,7 +264,7 @@ def sweep(
                 table.to_csv(csv_path)
                 table.to_json(json_path)
             done += 1
-            if progress:
+            if bar:
                 if report.best is not None:
                     bar.set_postfix(t_f=f"{report.best.t_f:.4f}", found=len(report.solutions))
                 bar.update(done)

@@ -1,13 +1,15 @@
 """The `dockhomotopy` command: reproduce the paper's examples, solve one, or sweep beta.
 
 ```
-dockhomotopy reproduce --out DIR [--anchors N] [--seed S] [--quick]
-dockhomotopy solve --example {1,2,3} [--beta DEG] [--anchors N] [--seed S] [--json]
-dockhomotopy sweep --beta START:STOP:STEP --out FILE.csv [--anchors N] [--continuation]
+dockhomotopy reproduce --out DIR [--anchors N] [--seed S] [--quick] [--quiet]
+dockhomotopy solve --example {1,2,3} [--beta DEG] [--anchors N] [--seed S] [--json] [--quiet]
+dockhomotopy sweep --beta START:STOP:STEP --out FILE.csv [--anchors N] [--continuation] [--quiet]
 ```
 
 Built only on the public API (`dockhomotopy` and `dockhomotopy.plot`). Results go to stdout;
-progress and messages go to stderr, so `solve --json` prints nothing but the JSON object.
+progress bars and messages go to stderr (none with `--quiet`, only errors), so `solve --json`
+prints nothing but the JSON object. Every output uses the names of the output schema
+(`docs/outputs.md`).
 """
 
 from __future__ import annotations

@@ -302,8 +302,8 @@ def test_interrupted_sweep_keeps_the_finished_values_and_resumes(solve_json, tmp
     assert "--resume" in last
     assert len(out.read_text().splitlines()) == 3  # header, and one solution per beta
     monkeypatch.setattr(cli.dh, "example1_args", example1_args)
-    code, stdout, err = run(argv + ["--resume"])
-    assert code == 0, err
+    code, stdout, err = run(argv + ["--resume", "--quiet"])
+    assert code == 0 and err == ""  # --quiet: no bar, no "wrote ..." line
     assert out.read_text() == whole
     assert len(stdout.strip().splitlines()) == 4
     code, _, err = run(argv[:-2] + ["--anchors", "16", "--out", str(out), "--resume"])
@@ -382,7 +382,8 @@ def reproduced(tmp_path_factory):
 
 @pytest.mark.slow
 def test_reproduce_writes_every_file(reproduced):
-    out, _, _ = reproduced
+    out, _, err = reproduced
+    assert err.count("tracking paths: compiling …") == len(_paper.CASES)  # a bar per case
     names = {p.name for p in out.iterdir()}
     assert {"results.json", "results.md", *REPRODUCE_FILES} <= names
     for name in REPRODUCE_FILES:
