@@ -3,7 +3,6 @@ all, written as it goes and resumable."""
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import io
@@ -230,44 +229,45 @@ def sweep(
     finished = {s[parameter] for s in summaries}
     previous = [np.asarray(w) for w in summaries[-1]["solutions_w"]] if summaries else []
     done = sum(1 for v in values if float(v) in finished)
-    bar = None
-    if progress:
-        bar = CompileFirstBar(len(values), f"sweep over {parameter}", "value", done)
-    with contextlib.closing(bar) if bar else contextlib.nullcontext():
-        for i, value in enumerate(values):
-            if float(value) in finished:
-                continue
-            args = make_args(value)
-            anchors = solve_anchors(
-                problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
-            )
-            if continuation and previous:
-                seeds = np.stack(previous)[:num_anchors]
-                anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
-            kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
-            report = solve(problem, args, anchors=anchors, meta=_report_meta(block), **kwargs)
-            reports.append(report)
-            previous = [s.w for s in report.solutions]
-            summaries.append(
-                {
-                    parameter: float(value),
-                    "anchors": report.anchors,
-                    "reached": report.reached,
-                    "results": report.results,
-                    "solutions_w": [np.asarray(s.w).tolist() for s in report.solutions],
-                }
-            )
-            for rank, s in enumerate(report.solutions):
-                rows.append(_schema.sweep_row(parameter, value, rank, s))
-            if csv_path is not None:
-                # JSON last: it is what a resumed sweep reads, so it never runs ahead of the CSV.
-                table.to_csv(csv_path)
-                table.to_json(json_path)
-            done += 1
-            if bar:
-                if report.best is not None:
-                    bar.set_postfix(t_f=f"{report.best.t_f:.4f}", found=len(report.solutions))
-                bar.update(done)
+    bar = (
+        CompileFirstBar(len(values), f"sweep over {parameter}", "value", done) if progress else None
+    )
+    for i, value in enumerate(values):
+        if float(value) in finished:
+            continue
+        args = make_args(value)
+        anchors = solve_anchors(
+            problem, args, num_anchors, jax.random.fold_in(key, i), **solve_kwargs
+        )
+        if continuation and previous:
+            seeds = np.stack(previous)[:num_anchors]
+            anchors = anchors.at[: seeds.shape[0]].set(jnp.asarray(seeds))
+        kwargs = {k: v for k, v in solve_kwargs.items() if k != "anchor_box"}
+        report = solve(problem, args, anchors=anchors, meta=_report_meta(block), **kwargs)
+        reports.append(report)
+        previous = [s.w for s in report.solutions]
+        summaries.append(
+            {
+                parameter: float(value),
+                "anchors": report.anchors,
+                "reached": report.reached,
+                "results": report.results,
+                "solutions_w": [np.asarray(s.w).tolist() for s in report.solutions],
+            }
+        )
+        for rank, s in enumerate(report.solutions):
+            rows.append(_schema.sweep_row(parameter, value, rank, s))
+        if csv_path is not None:
+            # JSON last: it is what a resumed sweep reads, so it never runs ahead of the CSV.
+            table.to_csv(csv_path)
+            table.to_json(json_path)
+        done += 1
+        if bar is not None:
+            if report.best is not None:
+                bar.set_postfix(t_f=f"{report.best.t_f:.4f}", found=len(report.solutions))
+            bar.update(done)  # the first update starts the clock: the compile is not timed
+    if bar is not None:
+        bar.close()
     return table
 
 

@@ -207,6 +207,7 @@ def test_a_problem_of_the_earlier_interface_warns_and_means_the_same():
     ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert old.unknown_names == new.unknown_names and old.angles == new.angles
+    assert old.coordinate_names == new.coordinate_names and old.units == new.units == {}
     np.testing.assert_array_equal(old.default_anchor_box(), new.default_anchor_box())
     with pytest.raises(TypeError, match="AbstractProblem"):
         dh.solve(object(), brown_args(), num_anchors=8)
