@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 COMPILING = "compiling …"
 
@@ -29,19 +29,40 @@ class CompileFirstBar:
     - `done`: items already done before the bar (a resumed sweep).
     - `then`: what comes after the last item (e.g. "end game …"): once all are done the
         bar says so and closes, so that its time and rate are those of the items.
+    - `disable`: show nothing (every method does nothing).
     """
 
-    def __init__(self, total: int, desc: str, unit: str, done: int = 0, then: str | None = None):
+    def __init__(
+        self,
+        total: int,
+        desc: str,
+        unit: str,
+        done: int = 0,
+        then: str | None = None,
+        disable: bool = False,
+    ):
         from tqdm.auto import tqdm
 
         self._desc, self._then = desc, then
-        self._timing = False
-        self._bar = tqdm(total=total, desc=f"{desc}: {COMPILING}", unit=unit, initial=done)
+        self._timing = disable  # a disabled bar never starts its clock
+        self._bar = tqdm(
+            total=total, desc=f"{desc}: {COMPILING}", unit=unit, initial=done, disable=disable
+        )
+
+    def closing(self, items: Iterable) -> Iterator:
+        """The `items`, one by one; the bar is closed when they end or the loop over them
+        stops (an exception, a Ctrl-C), as a tqdm iterator's is."""
+        try:
+            yield from items
+        finally:
+            self.close()
 
     def update(self, done: int) -> None:
         """Shows `done` items finished. The first call starts the clock: the items done by
         then (and the time they took, compile included) are not counted in the rate."""
         bar = self._bar
+        if bar.disable:
+            return
         if not self._timing:
             self._timing = True
             now = time.time()
@@ -58,7 +79,8 @@ class CompileFirstBar:
 
     def set_postfix(self, **kwargs) -> None:
         """Shows `key=value` after the bar from its next update on."""
-        self._bar.set_postfix(refresh=False, **kwargs)
+        if not self._bar.disable:
+            self._bar.set_postfix(refresh=False, **kwargs)
 
     def close(self) -> None:
         self._bar.close()

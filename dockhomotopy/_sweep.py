@@ -229,10 +229,10 @@ def sweep(
     finished = {s[parameter] for s in summaries}
     previous = [np.asarray(w) for w in summaries[-1]["solutions_w"]] if summaries else []
     done = sum(1 for v in values if float(v) in finished)
-    bar = (
-        CompileFirstBar(len(values), f"sweep over {parameter}", "value", done) if progress else None
+    bar = CompileFirstBar(
+        len(values), f"sweep over {parameter}", "value", done, disable=not progress
     )
-    for i, value in enumerate(values):
+    for i, value in enumerate(bar.closing(values)):
         if float(value) in finished:
             continue
         args = make_args(value)
@@ -262,12 +262,9 @@ def sweep(
             table.to_csv(csv_path)
             table.to_json(json_path)
         done += 1
-        if bar is not None:
-            if report.best is not None:
-                bar.set_postfix(t_f=f"{report.best.t_f:.4f}", found=len(report.solutions))
-            bar.update(done)  # the first update starts the clock: the compile is not timed
-    if bar is not None:
-        bar.close()
+        if report.best is not None:
+            bar.set_postfix(t_f=f"{report.best.t_f:.4f}", found=len(report.solutions))
+        bar.update(done)  # the first update starts the clock: the compile is not timed
     return table
 
 
