@@ -21,7 +21,6 @@ FINAL_TIME = "t_f"
 COST = "cost"
 CONFIGURATION = "q_f"
 UNKNOWNS = "w"
-SECONDS = "s"
 
 # The columns of a sweep row, in order, between the parameter and the configuration.
 ROW_FIELDS = ("rank", FINAL_TIME, COST, "count", "kind", "residual")
