@@ -2,6 +2,7 @@
 local result lane for lane, survive a worker that dies, and count every unit once."""
 
 import concurrent.futures as cf
+import json
 import os
 import subprocess
 import sys
@@ -45,10 +46,13 @@ def _sweep(tmp_path=None, **kwargs):
     )
 
 
-def assert_same_sweep(table, local):
+def assert_same_sweep(table, local, *, same_problem=True):
     # The written table, and every lane of every field of every value's tracked paths.
     assert table.csv_text() == local.csv_text()
-    assert table.to_json() == local.to_json()
+    if same_problem:
+        assert table.to_json() == local.to_json()
+    else:  # the metadata names the problem's class
+        assert json.loads(table.to_json())["summaries"] == json.loads(local.to_json())["summaries"]
     assert len(table.reports) == len(local.reports)
     for mine, theirs in zip(table.reports, local.reports):
         leaves, tree = jax.tree_util.tree_flatten(mine.track)
@@ -161,7 +165,7 @@ def test_a_worker_that_dies_is_survived(engine, local, tmp_path, request):
     if engine == "pool":
         assert executor.restarts == 1  # and its pool was started again
     # Its units were tracked again, each taken once: the local table, lane for lane.
-    assert_same_sweep(table, local)
+    assert_same_sweep(table, local, same_problem=False)
     assert [s["anchors"] for s in table.summaries] == [ANCHORS] * len(VALUES)
 
 
