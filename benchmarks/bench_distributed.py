@@ -59,13 +59,15 @@ def _sweep(betas, anchors, executor=None, unit=256):
 
 def _agreement(table, local) -> dict:
     # Bitwise the same table, else how far apart: the same outcome counts per value, and
-    # the largest relative difference of t_f and cost over rows of the same rank.
+    # the largest relative difference of the rows' numbers (t_f, cost, q_f; not the
+    # residual) over rows of the same rank.
     same_counts = [a["results"] for a in table.summaries] == [b["results"] for b in local.summaries]
     diffs = [
         abs(a[k] - b[k]) / max(abs(b[k]), 1e-300)
         for a, b in zip(table.rows, local.rows)
         if (a["beta_deg"], a["rank"]) == (b["beta_deg"], b["rank"])
-        for k in ("tf", "cost")
+        for k in a
+        if k != "residual" and isinstance(a[k], float) and isinstance(b.get(k), float)
     ]
     return {
         "same_table": table.csv_text() == local.csv_text(),
