@@ -152,18 +152,13 @@ def test_a_worker_that_dies_is_survived(engine, local, tmp_path, request):
     marker = tmp_path / "die"
     marker.write_text("")
     problem = DiesWhereUnpickled(str(marker))
-    if engine == "pool":
-        executor = dh.ProcessPool(2)
-    else:
-        executor = request.getfixturevalue("dask_client")
-    try:
-        table = _sweep(tmp_path, problem=problem, executor=executor, unit_size=UNIT)
-    finally:
-        if engine == "pool":
-            executor.shutdown()
+    # The module's pool or cluster: their warm workers are the ones to lose.
+    executor = request.getfixturevalue("pool" if engine == "pool" else "dask_client")
+    restarts = getattr(executor, "restarts", 0)
+    table = _sweep(tmp_path, problem=problem, executor=executor, unit_size=UNIT)
     assert not marker.exists()  # a worker died
     if engine == "pool":
-        assert executor.restarts == 1  # and its pool was started again
+        assert executor.restarts == restarts + 1  # and its pool was started again
     # Its units were tracked again, each taken once: the local table, lane for lane.
     assert_same_sweep(table, local, same_problem=False)
     assert [s["anchors"] for s in table.summaries] == [ANCHORS] * len(VALUES)
