@@ -245,7 +245,9 @@ def test_the_command_refuses_bad_workers_and_schedulers(options, message, tmp_pa
     assert list(tmp_path.iterdir()) == []
 
 
-def test_the_command_runs_the_sweep_on_the_executor_it_names(tmp_path, capsys, monkeypatch):
+def test_the_command_runs_the_sweep_on_the_executor_it_names(
+    dask_client, tmp_path, capsys, monkeypatch
+):
     seen = []
 
     def fake_sweep(*args, executor=None, **kwargs):
@@ -256,9 +258,13 @@ def test_the_command_runs_the_sweep_on_the_executor_it_names(tmp_path, capsys, m
     out = str(tmp_path / "s.csv")
     assert _cli(["sweep", "--beta", "0:10:5", "--out", out, "--workers", "3"], capsys)[0] == 0
     assert _cli(["sweep", "--beta", "0:10:5", "--out", out], capsys)[0] == 0
+    address = dask_client.scheduler.address
+    assert _cli(["sweep", "--beta", "0:10:5", "--out", out, "--scheduler", address], capsys)[0] == 0
     assert isinstance(seen[0], dh.ProcessPool) and seen[0].workers == 3 and seen[1] is None
     with pytest.raises(RuntimeError, match="after shutdown"):  # shut down by the command
         seen[0].submit(print)
+    assert isinstance(seen[2], Client)
+    assert seen[2].status == "closed"  # closed by the command
 
 
 def test_the_core_install_does_not_need_dask():
