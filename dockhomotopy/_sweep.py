@@ -345,7 +345,7 @@ def _solved_on(executor, problem, jobs, num_anchors, unit_size, meta, solve_kwar
     programs = []
 
     def prepared():
-        for value, args, key in jobs:
+        for job, (value, args, key) in enumerate(jobs):
             anchors = solve_anchors(problem, args, num_anchors, key, anchor_box=anchor_box, **setup)
             prob, plan, solver, per_call, scaled = _setup(
                 problem, args, None, None, None, anchors, **setup
@@ -362,16 +362,16 @@ def _solved_on(executor, problem, jobs, num_anchors, unit_size, meta, solve_kwar
                         width,
                     )  # fmt: skip
                 )
-            plans[float(value)] = (prob, args, plan)
-            yield value, args, scaled
+            plans[job] = (value, prob, args, plan)
+            yield job, args, scaled
 
     # The program is made with the first job, before any unit is sent.
     todo = prepared()
     head = next(todo, None)
     if head is None:
         return
-    for value, r in track_jobs(executor, programs[0], _chain(head, todo), unit_size):
-        prob, args, plan = plans.pop(float(value))
+    for job, r in track_jobs(executor, programs[0], _chain(head, todo), unit_size):
+        value, prob, args, plan = plans.pop(job)
         yield value, _report(prob, args, plan, r, residual_tol, classify, None, meta)
 
 
