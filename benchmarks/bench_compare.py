@@ -23,11 +23,11 @@ one CPU (`os.sched_setaffinity`, Linux), so that "one core" means one core: unpi
 CPU runtime spreads a single device's kernels over the thread pool of every core, which made
 dockhomotopy's one-device run about 30% slower on this 2-core machine, not faster (scipy's
 Python loop took the same time either way). Example 1 also reports that unpinned run
-(`dockhomotopy-1-device-unpinned`, in the parent process). `--no-pin` runs everything in one
-process, as before.
-Examples 1 and 3 run in `--repeats` (3) rounds, each running every method once, and each
-time is the method's best round, scipy's multistarts included (CasADi runs in the first
-round only; on the weighted problem dockhomotopy's time is the best of `--repeats` warm
+(`dockhomotopy-1-device-unpinned`, in the parent process; not with `--quick`). `--no-pin` runs
+everything in one process, as before.
+Examples 1 and 3 run in `--repeats` (3; 1 with `--quick`) rounds, each running every method
+once, and each time is the method's best round, scipy's multistarts included (CasADi runs in
+the first round only; on the weighted problem dockhomotopy's time is the best of `--repeats` warm
 calls and scipy runs once: both are slow). A slow minute of a shared machine then slows one
 round of every method rather than every run of one, and does not decide a ratio.
 `--only` takes problem names and/or method names (dockhomotopy, scipy-hybr, scipy-lm,
@@ -123,7 +123,9 @@ def inputs(name: str, num: int):
     return problem, args, numpy_args(args), anchors
 
 
-def run_example1(num: int, only, repeats: int, notes: list[str], side="both") -> list:
+def run_example1(
+    num: int, only, repeats: int, notes: list[str], side="both", quick: bool = False
+) -> list:
     problem, args, a, anchors = inputs("example1", num)
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
@@ -166,6 +168,10 @@ def run_example1(num: int, only, repeats: int, notes: list[str], side="both") ->
             continue
         if name == "dockhomotopy-1-device-unpinned" and side == "both":
             continue  # --no-pin: the "dockhomotopy" row is already that run
+        if name == "dockhomotopy-1-device-unpinned" and quick and name not in only:
+            # The same call as the "dockhomotopy" row, compiled again in this process.
+            notes.append("--quick: dockhomotopy-1-device-unpinned left out (--only runs it)")
+            continue
         if name in ("dockhomotopy-cores", "scipy-hybr-cores") and len(jax.devices()) < 2:
             continue
         if name == "casadi-ipopt" and not casadi_available():
@@ -237,11 +243,11 @@ def _order(outcome) -> int:
     return METHODS.index(name) if name in METHODS else len(METHODS)
 
 
-def run_problems(problems, num, num_scipy, only, repeats, notes, side) -> dict:
+def run_problems(problems, num, num_scipy, only, repeats, notes, side, quick=False) -> dict:
     """The outcomes of the selected methods on each problem, for one side."""
     runs = {}
     if "example1" in problems:
-        runs["example1"] = run_example1(num, only, repeats, notes, side)
+        runs["example1"] = run_example1(num, only, repeats, notes, side, quick)
     if "weighted" in problems:
         runs["weighted"] = run_weighted(num, num_scipy, only, repeats, notes, side)
     if "example3" in problems:
@@ -310,9 +316,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--repeats",
         type=int,
-        default=3,
+        default=None,
         help="rounds of Examples 1 and 3 (each method once per round, its best round kept) "
-        "and warm calls of dockhomotopy on the weighted problem (its scipy row runs once)",
+        "and warm calls of dockhomotopy on the weighted problem (its scipy row runs once); "
+        "default 3, or 1 with --quick",
     )
     _common.add_output_options(parser, pin=False)  # its own --no-pin: see above
     parser.add_argument(
@@ -347,13 +354,13 @@ def main(argv=None):
     _common.apply_output_options(opts, pin=False)
     num = 8 if opts.quick else opts.anchors
     num_scipy = min(2 if opts.quick else opts.weighted_scipy_anchors, num)
-    repeats = max(1, opts.repeats)
+    repeats = max(1, opts.repeats if opts.repeats is not None else (1 if opts.quick else 3))
 
     notes: list[str] = []
     t0 = time.perf_counter()
     problems = [p for p in PROBLEMS if p in (only & set(PROBLEMS) or set(PROBLEMS))]
     if opts.child_out:
-        runs = run_problems(problems, num, num_scipy, only, repeats, notes, "one-core")
+        runs = run_problems(problems, num, num_scipy, only, repeats, notes, "one-core", opts.quick)
         with open(opts.child_out, "wb") as f:
             pickle.dump((runs, notes), f)
         return None
@@ -361,11 +368,11 @@ def main(argv=None):
         with tempfile.TemporaryDirectory() as tmp:
             runs, notes = _one_core_child(argv, Path(tmp) / "one_core.pkl")
         _log(f"one-core methods ran pinned to one CPU ({time.perf_counter() - t0:.0f} s)")
-        more = run_problems(problems, num, num_scipy, only, repeats, notes, "all-cores")
+        more = run_problems(problems, num, num_scipy, only, repeats, notes, "all-cores", opts.quick)
         for name, outcomes in more.items():
             runs.setdefault(name, []).extend(outcomes)
     else:
-        runs = run_problems(problems, num, num_scipy, only, repeats, notes, "both")
+        runs = run_problems(problems, num, num_scipy, only, repeats, notes, "both", opts.quick)
         notes.append("--no-pin: the one-core methods ran unpinned, in one process")
     sections = {}
     for name, outcomes in runs.items():

@@ -67,7 +67,7 @@ VERIFY_TOL = 1e-11  # ‖F(w)‖₂ of a verified root
 SLSQP_OPTIONS = {"maxiter": 300, "ftol": 1e-12}
 OPTX_STEPS = 200
 POLISH_STEPS = 8
-# Starts per vmapped batch (--quick: 256). Not more: on this 2-core CPU with jax 0.10, a
+# Starts per vmapped batch (--quick: 32). Not more: on this 2-core CPU with jax 0.10, a
 # vmapped batch of 2048 lanes whose loop calls a batched LAPACK solve (the Newton polish's
 # jnp.linalg.solve, optx.LevenbergMarquardt's QR) hung for good (every thread waiting on a
 # futex), while 1024 lanes ran; 512 keeps a margin.
@@ -454,14 +454,14 @@ def main(argv=None):
     )
     parser.add_argument("--starts", type=int, default=10000, help="starts per method and example")
     parser.add_argument("--seed", type=int, default=0, help="seed of every start")
-    parser.add_argument("--quick", action="store_true", help="200 starts per method: a smoke test")
+    parser.add_argument("--quick", action="store_true", help="32 starts per method: a smoke test")
     parser.add_argument("--show", type=int, default=10, help="roots printed per example")
     _common.add_output_options(parser, pin=False)
     argv = sys.argv[1:] if argv is None else list(argv)
     opts = parser.parse_args(argv)
     _common.apply_output_options(opts, pin=False)
-    num = 200 if opts.quick else opts.starts
-    chunk = 256 if opts.quick else CHUNK
+    num = 32 if opts.quick else opts.starts
+    chunk = 32 if opts.quick else CHUNK
 
     t_start = time.perf_counter()
     sections, method_stats = {}, {}

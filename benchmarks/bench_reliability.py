@@ -10,8 +10,10 @@ rewritten, atomically, after each section. Writes results/reliability.json
     python benchmarks/bench_reliability.py [--quick] [--scale S] [--results-dir DIR]
 
 `--scale` multiplies every count (e.g. 0.25 for a reduced full run); `--counts
-example3=10000` sets one section's. `seconds` includes compilation (a few seconds per
-section; most of --quick's time).
+example3=10000` sets one section's. A section is tracked `--part` paths at a time (2^16;
+part i draws its anchors from `fold_in(PRNGKey(0), i)`), keeping only the counts of each
+part, so that its peak memory is bounded whatever its count. `seconds` includes
+compilation (a few seconds per section; most of --quick's time).
 """
 
 from __future__ import annotations
@@ -84,8 +86,14 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_section(name: str, count: int) -> dict:
-    """One section, in this process: `count` paths of problem `name`."""
+# Paths per call: a section is tracked in parts of this many and only their counts are kept,
+# so that its peak memory does not grow with the number of paths it runs.
+PART = 2**16
+
+
+def _part(name: str, count: int, key):
+    """`count` paths of section `name` from anchors drawn with `key`: the NumPy residual
+    of every success, the codes, and how the section's paths were drawn."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -93,9 +101,6 @@ def run_section(name: str, count: int) -> dict:
     import dockhomotopy as dh
     from benchmarks import _numpy_residual as nr
 
-    base_rss = _peak_rss_mb()
-    key = jax.random.PRNGKey(SEED)
-    started = time.perf_counter()
     if name in ("example1", "example3"):
         problem, args = dh.example1() if name == "example1" else dh.example3()
         a = nr.numpy_args(args)
@@ -129,23 +134,44 @@ def run_section(name: str, count: int) -> dict:
             with np.errstate(all="ignore"):
                 return np.linalg.norm(numpy_f(w))
 
-    jax.block_until_ready(r.value)
-    seconds = time.perf_counter() - started
     names = np.asarray(r.result_names())
-    codes, counts = np.unique(names, return_counts=True)
     values = np.asarray(r.value)
-    succeeded = np.flatnonzero(names == "successful")
-    residuals = np.array([numpy_residual(values[i]) for i in succeeded])
-    false = int(np.sum(~(residuals <= RESIDUAL_TOL)))
+    residuals = np.array([numpy_residual(values[i]) for i in np.flatnonzero(names == "successful")])
+    return names, residuals, box, homotopy
+
+
+def run_section(name: str, count: int, part: int = PART) -> dict:
+    """One section, in this process: `count` paths of problem `name`, tracked `part` at a
+    time (part i from the anchors of `fold_in(PRNGKey(SEED), i)`)."""
+    import collections
+
+    import jax
+    import numpy as np
+
+    base_rss = _peak_rss_mb()
+    key = jax.random.PRNGKey(SEED)
+    started = time.perf_counter()
+    codes = collections.Counter()
+    false, largest = 0, None
+    for i, first in enumerate(range(0, count, part)):
+        names, residuals, box, homotopy = _part(
+            name, min(part, count - first), jax.random.fold_in(key, i)
+        )
+        codes.update(str(n) for n in names)
+        false += int(np.sum(~(residuals <= RESIDUAL_TOL)))
+        if residuals.size:
+            largest = max(largest or 0.0, float(residuals.max()))
+    seconds = time.perf_counter() - started
     peak = _peak_rss_mb()
     return {
         "section": name,
         "paths": count,
+        "part": part,
         "anchor_box": box,
         "homotopy": homotopy,
-        "codes": {str(c): int(k) for c, k in zip(codes, counts)},
+        "codes": dict(sorted(codes.items())),
         "false_successes": false,
-        "max_numpy_residual": float(residuals.max()) if residuals.size else None,
+        "max_numpy_residual": largest,
         "seconds": seconds,
         "ms_per_path": seconds / count * 1e3,
         "peak_rss_mb": peak,
@@ -163,11 +189,14 @@ def main(argv=None):
     parser.add_argument(
         "--counts", nargs="*", default=(), help="SECTION=N: another count for a section"
     )
+    parser.add_argument(
+        "--part", type=int, default=PART, help=f"paths tracked per call (default {PART})"
+    )
     parser.add_argument("--section", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--count", type=int, default=None, help=argparse.SUPPRESS)
     opts = parser.parse_args(argv)
     if opts.section is not None:
-        print(json.dumps(run_section(opts.section, opts.count)), flush=True)
+        print(json.dumps(run_section(opts.section, opts.count, opts.part)), flush=True)
         return None
 
     from benchmarks import _common
@@ -194,13 +223,15 @@ def main(argv=None):
             "residual_tol": RESIDUAL_TOL,
             "scale": opts.scale,
             "quick": opts.quick,
+            "part": opts.part,
         },
         "machine": _common.machine(),
         "sections": [],
     }
     for section, count in counts.items():
         out = subprocess.run(
-            [sys.executable, __file__, "--section", section, "--count", str(count)],
+            [sys.executable, __file__, "--section", section, "--count", str(count)]
+            + ["--part", str(opts.part)],
             capture_output=True,
             text=True,
             check=False,

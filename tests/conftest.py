@@ -5,11 +5,18 @@ import pytest
 
 # Compiled programs are cached on disk between test runs (and between processes).
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/dockhomotopy-jax"))
+# Every program, however quick to compile: a test module, a subprocess (the CLI, a benchmark,
+# a notebook kernel: they inherit the environment) and the other xdist worker then load what
+# an earlier one compiled, instead of compiling it again. The package's own default, too.
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+jax.config.update(
+    "jax_persistent_cache_min_compile_time_secs",
+    float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+)
 
 # The slowest tests (whole CLI commands, notebooks, benchmarks, large batches) are marked
 # `slow`. In development `python -m pytest` leaves them out; `--all` runs every test (the
@@ -40,13 +47,31 @@ def _runs_slow(config) -> bool:
     return config.getoption("--all") or bool(config.option.markexpr) or named
 
 
+def _module_fixtures(item) -> list[str]:
+    # The module-scoped fixtures an item uses, defined in its own test module.
+    info = getattr(item, "_fixtureinfo", None)
+    module = item.nodeid.split("::")[0]
+    return [
+        name
+        for name, defs in (info.name2fixturedefs.items() if info else ())
+        if any(d.scope == "module" and d.baseid == module for d in defs)
+    ]
+
+
 def pytest_collection_modifyitems(config, items):
-    if _runs_slow(config):
-        return
-    slow = [item for item in items if item.get_closest_marker("slow") is not None]
-    if slow:
-        config.hook.pytest_deselected(items=slow)
-        items[:] = [item for item in items if item.get_closest_marker("slow") is None]
+    if not _runs_slow(config):
+        slow = [item for item in items if item.get_closest_marker("slow") is not None]
+        if slow:
+            config.hook.pytest_deselected(items=slow)
+            items[:] = [item for item in items if item.get_closest_marker("slow") is None]
+    # Under pytest-xdist (`-n auto --dist loadgroup`, the README's command): the tests that
+    # share an expensive module-scoped fixture (a whole `reproduce` run, a compiled solver)
+    # go to one worker, so that the fixture runs once; and the slow tests are handed out
+    # first, so that no long test starts last and keeps one worker busy alone at the end.
+    for item in items:
+        for name in _module_fixtures(item):
+            item.add_marker(pytest.mark.xdist_group(f"{item.nodeid.split('::')[0]}::{name}"))
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 def pytest_report_header(config):

@@ -133,7 +133,9 @@ def test_bench_compare_quick(tmp_path):
         assert payload["ratios"]["example1"]["all_cores_over_scipy_hybr_all_cores"] is not None
     if hasattr(os, "sched_setaffinity"):  # the one-core methods ran pinned, in a child
         assert payload["one_core_pinned"] is True
-        assert "dockhomotopy-1-device-unpinned" in methods
+        # --quick leaves out the unpinned row (the pinned row's call, compiled again).
+        assert "dockhomotopy-1-device-unpinned" not in methods
+        assert any("1-device-unpinned left out" in n for n in payload["notes"])
     dock = {r["method"]: r for r in payload["sections"]["example1"]}["dockhomotopy"]
     assert dock["verified"] > 0.5
     assert "| method |" in out

@@ -159,7 +159,7 @@ def test_the_users_jax_cache_is_left_alone(tmp_path):
     assert _cache.plan(env) == (None, None)
     assert not (tmp_path / "mine").exists()
     assert _cache.use_compile_cache() == Path(jax.config.jax_compilation_cache_dir)
-    assert jax.config.jax_persistent_cache_min_compile_time_secs == 1.0  # conftest's
+    assert jax.config.jax_persistent_cache_min_compile_time_secs == 0.0  # conftest's
 
 
 @pytest.mark.parametrize("flag, enabled", [([], True), (["--no-cache"], False)])
