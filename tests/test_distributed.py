@@ -62,6 +62,9 @@ def assert_same_sweep(table, local, *, same_problem=True):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y), strict=True)
 
 
+# Every test that compares with `local` takes the same module fixtures (`local`, `pool`,
+# `dask_client`): under `--dist loadgroup` they then form one group (tests/conftest.py), on
+# one xdist worker, with one local sweep, one pool and one cluster.
 @pytest.fixture(scope="module")
 def local():
     table = _sweep()
@@ -88,7 +91,7 @@ def dask_client():
             yield client
 
 
-def test_sweep_on_a_process_pool_is_the_local_sweep(pool, local, tmp_path):
+def test_sweep_on_a_process_pool_is_the_local_sweep(local, pool, dask_client, tmp_path):
     assert_same_sweep(_sweep(tmp_path, executor=pool, unit_size=UNIT), local)
     # Written as a local sweep writes it: the files of a local run, byte for byte.
     _sweep(tmp_path / "here")
@@ -96,7 +99,9 @@ def test_sweep_on_a_process_pool_is_the_local_sweep(pool, local, tmp_path):
         assert (tmp_path / name).read_bytes() == (tmp_path / "here" / name).read_bytes()
 
 
-def test_a_local_sweep_resumes_on_a_pool_and_continuation_runs_there(pool, local, tmp_path):
+def test_a_local_sweep_resumes_on_a_pool_and_continuation_runs_there(
+    local, pool, dask_client, tmp_path
+):
     def stop_at_last(c):
         if c == VALUES[-1]:
             raise KeyboardInterrupt
@@ -113,7 +118,7 @@ def test_a_local_sweep_resumes_on_a_pool_and_continuation_runs_there(pool, local
     assert_same_sweep(_sweep(continuation=True, executor=pool, unit_size=UNIT), here)
 
 
-def test_sweep_and_solve_on_a_dask_cluster_are_the_local_ones(dask_client, local):
+def test_sweep_and_solve_on_a_dask_cluster_are_the_local_ones(local, pool, dask_client):
     assert_same_sweep(_sweep(executor=dask_client, unit_size=UNIT), local)
     # Through the Client's own concurrent.futures interface too; and a lone solve.
     kwargs = dict(num_anchors=ANCHORS, width=WIDTH, classify=False)
@@ -148,12 +153,12 @@ class DiesWhereUnpickled(PolarPoint):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("engine", ["pool", "dask"])
-def test_a_worker_that_dies_is_survived(engine, local, tmp_path, request):
+def test_a_worker_that_dies_is_survived(engine, local, pool, dask_client, tmp_path):
     marker = tmp_path / "die"
     marker.write_text("")
     problem = DiesWhereUnpickled(str(marker))
     # The module's pool or cluster: their warm workers are the ones to lose.
-    executor = request.getfixturevalue("pool" if engine == "pool" else "dask_client")
+    executor = pool if engine == "pool" else dask_client
     restarts = getattr(executor, "restarts", 0)
     table = _sweep(tmp_path, problem=problem, executor=executor, unit_size=UNIT)
     assert not marker.exists()  # a worker died
@@ -182,7 +187,7 @@ class LosesFirstTries(cf.Executor):
         return future
 
 
-def test_a_lost_unit_is_sent_again_and_counted_once(local):
+def test_a_lost_unit_is_sent_again_and_counted_once(local, pool, dask_client):
     executor = LosesFirstTries()
     table = _sweep(executor=executor, unit_size=UNIT)
     assert_same_sweep(table, local)
@@ -246,7 +251,7 @@ def test_the_command_refuses_bad_workers_and_schedulers(options, message, tmp_pa
 
 
 def test_the_command_runs_the_sweep_on_the_executor_it_names(
-    dask_client, tmp_path, capsys, monkeypatch
+    local, pool, dask_client, tmp_path, capsys, monkeypatch
 ):
     seen = []
 
