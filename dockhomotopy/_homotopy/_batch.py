@@ -128,37 +128,46 @@ def new_pool(width: int):
     return slots, jnp.asarray(width, slots.dtype)
 
 
-# Failed landings are landed again this many lanes at a time (a multiple of `LANES`).
-_RELAND_WIDTH = LANES
+# The end game runs this many lanes at a time (a multiple of `LANES`), whatever the batch.
+_LAND_WIDTH = 8 * LANES
 
 
-def _land_again(solver, hom, anchors, args, states, landings):
-    # Under vmap a second end game for every lane would cost every lane the longest one;
-    # the failed lanes (usually few or none) are gathered instead.
-    todo = ~jax.vmap(solver.landed)(states, landings)
-    # The batch has a multiple of LANES lanes (`run_tiers`, `run_pool`).
-    width = _RELAND_WIDTH
+def _land(solver, hom, anchors, args, states):
+    # Every lane's end game, `_LAND_WIDTH` lanes at a time, through one call of
+    # `land_round` (so it is compiled once): first tries, then the second try of each
+    # lane whose first did not land. The failed lanes (usually few or none) are gathered,
+    # so a second try costs its own lanes only. A block short of lanes repeats the first
+    # one still to do: it is landed and written back more than once, identically.
+    shape = jax.eval_shape(
+        lambda a, st: solver.land(hom, a, args, st), anchors[0], _take(states, 0)
+    )
+    if shape is None:
+        return None
+    num = anchors.shape[0]
+    landings = jax.tree_util.tree_map(lambda x: jnp.zeros((num, *x.shape), x.dtype), shape)
+    # 0: first try to play, 1: second try to play, 2: landed or tried twice.
+    stage = jnp.zeros((num,), jnp.int32)
 
     def body(carry):
-        landings, todo = carry
-        # The first `width` lanes still to do; short of that many, the first one repeats
-        # (it is landed and written back twice, identically).
-        lanes = jnp.nonzero(todo, size=width, fill_value=jnp.argmax(todo))[0]
-        again = jax.vmap(lambda a, st, ld: solver.land_again(hom, a, args, st, ld))(
-            anchors[lanes], _take(states, lanes), _take(landings, lanes)
+        landings, stage = carry
+        todo = stage < 2
+        lanes = jnp.nonzero(todo, size=_LAND_WIDTH, fill_value=jnp.argmax(todo))[0]
+        sub = _take(states, lanes)
+        again = stage[lanes] == 1
+        new = jax.vmap(lambda a, st, ld, ag: solver.land_round(hom, a, args, st, ld, ag))(
+            anchors[lanes], sub, _take(landings, lanes), again
         )
-        return _put(landings, lanes, again), todo.at[lanes].set(False)
+        over = again | jax.vmap(solver.landed)(sub, new)
+        return _put(landings, lanes, new), stage.at[lanes].set(jnp.where(over, 2, 1))
 
-    landings, _ = jax.lax.while_loop(lambda c: jnp.any(c[1]), body, (landings, todo))
+    landings, _ = jax.lax.while_loop(lambda c: jnp.any(c[1] < 2), body, (landings, stage))
     return landings
 
 
 def finish(solver, homotopy, anchors, args, states) -> TrackResult:
     """The end game and results of every lane, with IFT derivatives."""
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
-    landings = jax.vmap(lambda a, st: solver.land(hom, a, args_nd, st))(anchors, states)
-    if landings is not None:
-        landings = _land_again(solver, hom, anchors, args_nd, states, landings)
+    landings = _land(solver, hom, anchors, args_nd, states)
     return jax.vmap(lambda a, st, ld: _iterate.finish(solver, homotopy, a, args, st, ld))(
         anchors, states, landings
     )

@@ -66,8 +66,8 @@ def land_on_one(
     current: CurvePoint,
     rtol: float,
     atol: float,
-    max_iters: int,
-    chord_iters: int,
+    max_iters: int | Int[Array, ""],
+    chord_iters: int | Int[Array, ""],
     linear_solver: AbstractLinearSolver,
 ) -> Landing:
     """The root of F near where the tracked curve crossed alpha = 1, between the accepted
@@ -88,10 +88,15 @@ def land_on_one(
     def chord_body(c):
         i, lo, hi, _ = c
         z, t = _alpha_one_with_tangent(lo, hi)
-        for _ in range(_CHORD_CORRECTIONS):
+
+        def correct(_, zt):
+            z, t = zt
             r, jac = homotopy.value_and_jacobian(z, a, args)
             nt = linear_solver.newton_and_tangent(jac, r, t)
-            z, t = z - nt.step, nt.tangent
+            return z - nt.step, nt.tangent
+
+        # A loop, not unrolled: the Jacobian is compiled once.
+        z, t = jax.lax.fori_loop(0, _CHORD_CORRECTIONS, correct, (z, t))
         ok = jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(t))
         point = CurvePoint(lo.s + jnp.linalg.norm(z - lo.y), z, t)
         lo = select(ok & (z[0] < 1), point, lo)

@@ -36,8 +36,9 @@ class AbstractTracker(eqx.Module, Generic[_State]):
     method is traceable and works under `vmap`, one anchor `a` at a time.
 
     A tracker whose end game may be tried again (as `NormalFlow`'s) also overrides `land`,
-    `landed` and `land_again`, so that a batch plays the second try on its failed lanes
-    alone; the defaults have no end game apart from `postprocess`.
+    `landed` and `land_again` (and, to compile its end game once, `land_round`), so that a
+    batch plays the second try on its failed lanes alone; the defaults have no end game
+    apart from `postprocess`.
     """
 
     residual_tol: eqx.AbstractVar[float]
@@ -109,6 +110,18 @@ class AbstractTracker(eqx.Module, Generic[_State]):
         """The second try of an end game that did not land."""
         del homotopy, a, args, state
         return landing
+
+    def land_round(
+        self, homotopy, a, args, state: _State, landing: Any, again: Bool[Array, ""]
+    ) -> Any:
+        """One try of the end game, chosen by the (traced) flag `again`: the first
+        (`land`; `landing` is not used) or the second (`land_again` of `landing`). A batch
+        plays every try through this one call, so its end game is compiled once."""
+        first = self.land(homotopy, a, args, state)
+        if first is None:
+            return None
+        second = self.land_again(homotopy, a, args, state, landing)
+        return jax.tree_util.tree_map(lambda x, y: jnp.where(again, x, y), second, first)
 
 
 def start(tracker: AbstractTracker, homotopy: AbstractHomotopy, a: Array, args: Any):

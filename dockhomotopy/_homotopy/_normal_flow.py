@@ -512,10 +512,11 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
         args: Any,
         state: NormalFlowState,
         *,
-        again: bool = False,
+        again: bool | Bool[Array, ""] = False,
     ) -> Landing:
-        """The end game of a path that crossed alpha = 1 (`again`: the second try, with
-        `RETRY_CHORDS` more chord iterations and twice `endgame_iters`)."""
+        """The end game of a path that crossed alpha = 1 (`again`, a bool or a traced
+        flag: the second try, with `RETRY_CHORDS` more chord iterations and twice
+        `endgame_iters`)."""
         return land_on_one(
             homotopy,
             a,
@@ -525,8 +526,8 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
             current=state.current,
             rtol=self.answer_rtol,
             atol=self.answer_atol,
-            max_iters=self.endgame_iters * (2 if again else 1),
-            chord_iters=self.endgame_chords + (RETRY_CHORDS if again else 0),
+            max_iters=self.endgame_iters * jnp.where(again, 2, 1),
+            chord_iters=self.endgame_chords + jnp.where(again, RETRY_CHORDS, 0),
             linear_solver=self.linear_solver,
         )
 
@@ -547,9 +548,39 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
         landing: Landing,
     ) -> Landing:
         """The second try of a failed landing; the one with the smaller residual is kept."""
-        second = self.land(homotopy, a, args, state, again=True)
-        best = select(second.residual < landing.residual, second, landing)
-        return eqx.tree_at(lambda ld: ld.num_jac, best, landing.num_jac + second.num_jac)
+        return self.land_round(homotopy, a, args, state, landing, jnp.array(True))
+
+    def land_round(
+        self,
+        homotopy: AbstractHomotopy,
+        a: Float[Array, " n"],
+        args: Any,
+        state: NormalFlowState,
+        landing: Landing,
+        again: Bool[Array, ""],
+    ) -> Landing:
+        """The first try of the end game where `again` is False (`landing` is not used),
+        else the second try of `landing` (`land_again`), with one call of `land` for both."""
+        tried = self.land(homotopy, a, args, state, again=again)
+        best = select(tried.residual < landing.residual, tried, landing)
+        best = eqx.tree_at(lambda ld: ld.num_jac, best, landing.num_jac + tried.num_jac)
+        return select(again, best, tried)
+
+    def _land_twice(self, homotopy, a, args, state: NormalFlowState) -> Landing:
+        # The first try and, where it did not land, the second, as two rounds of a loop
+        # around one `land_round` (the end game compiled once).
+        def again(carry):
+            landing, k = carry
+            return (k == 0) | ((k == 1) & ~self.landed(state, landing))
+
+        def round_(carry):
+            landing, k = carry
+            return self.land_round(homotopy, a, args, state, landing, k == 1), k + 1
+
+        shape = jax.eval_shape(lambda: self.land(homotopy, a, args, state))
+        unused = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shape)
+        landing, _ = jax.lax.while_loop(again, round_, (unused, jnp.zeros((), jnp.int32)))
+        return landing
 
     def postprocess(
         self,
@@ -574,12 +605,7 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
         landed, `endgame_failed` (or `nonfinite`) where it crossed alpha = 1 and did not.
         """
         if landing is None:
-            landing = self.land(homotopy, a, args, state)
-            landing = jax.lax.cond(
-                self.landed(state, landing),
-                lambda: landing,
-                lambda: self.land_again(homotopy, a, args, state, landing),
-            )
+            landing = self._land_twice(homotopy, a, args, state)
         crossed = state.crossed
         on_one = self._on_one(state, landing)
         missed = RESULTS.where(landing.finite, RESULTS.endgame_failed, RESULTS.nonfinite)
