@@ -36,6 +36,9 @@ from ._examples import example1_args as example1_args
 from ._examples import example2 as example2
 from ._examples import example2_args as example2_args
 from ._examples import example3 as example3
+from ._examples import orbital_args as orbital_args
+from ._examples import orbital_example as orbital_example
+from ._examples import orbital_ode_example as orbital_ode_example
 from ._examples import weighted_example as weighted_example
 from ._homotopy._batch import track_batch as track_batch
 from ._homotopy._interpolation import CurvePoint as CurvePoint
@@ -79,6 +82,11 @@ from ._ocp import characteristic_scales as characteristic_scales
 from ._ocp import independent_problem as independent_problem
 from ._ocp import link_cosine_mass as link_cosine_mass
 from ._ocp import terminal_rank as terminal_rank
+from ._orbital import ClohessyWiltshireTarget as ClohessyWiltshireTarget
+from ._orbital import ODETarget as ODETarget
+from ._orbital import PoseTarget as PoseTarget
+from ._orbital import TumblingTarget as TumblingTarget
+from ._orbital import relative_motion_field as relative_motion_field
 from ._problem import AbstractProblem as AbstractProblem
 from ._reproduce import ReproducedCase as ReproducedCase
 from ._reproduce import ReproduceReport as ReproduceReport

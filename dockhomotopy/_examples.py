@@ -1,9 +1,20 @@
-"""The paper's three examples (Section 4), plus a weighted variant, as (problem, args)."""
+"""The paper's three examples (Section 4), a weighted variant and orbital targets, as
+(problem, args)."""
+
+import math
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import PyTree
 
 from ._ocp import DockingProblem, WeightedSpeed
+from ._orbital import (
+    ClohessyWiltshireTarget,
+    ODETarget,
+    PoseTarget,
+    TumblingTarget,
+    relative_motion_field,
+)
 from ._robots import PlanarManipulator
 from ._targets import LinearTarget
 
@@ -110,3 +121,123 @@ def weighted_example(kind: int = 2) -> tuple[DockingProblem, PyTree]:
         PlanarManipulator(3), LinearTarget(), WeightedSpeed(), kind=kind, match=(0, 1)
     )
     return problem, example2_args()
+
+
+EARTH_MU = 3.986004418e14
+"""The Earth's gravitational parameter μ (m³/s², EGM96)."""
+
+LEO_RADIUS = 6378137.0 + 400e3
+"""The radius of the orbital examples' circular reference orbit: 400 km altitude (m)."""
+
+LEO_MEAN_MOTION = math.sqrt(EARTH_MU / LEO_RADIUS**3)
+"""Its mean motion n = √(μ/a³) ≈ 1.131e-3 rad/s (a period of 92.6 minutes)."""
+
+ORBITAL_STATE = (6.0, 14.0, 0.02, -0.08)
+"""The orbital examples' target state at t = 0 in Hill's frame: (x, y, ẋ, ẏ) =
+(6 m radial, 14 m along-track, 0.02 m/s, −0.08 m/s)."""
+
+
+def _check_orbital(omega, psi0, mean_motion, relative_state):
+    for name, value in (("omega", omega), ("psi0", psi0), ("mean_motion", mean_motion)):
+        if np.shape(value) != () or not np.isfinite(value):
+            raise ValueError(f"orbital example: {name} must be a finite number, got {value!r}")
+    if not mean_motion > 0:
+        raise ValueError(f"orbital example: mean_motion must be > 0 (rad/s), got {mean_motion!r}")
+    state = np.asarray(relative_state, dtype=np.float64)
+    if state.shape != (4,) or not np.all(np.isfinite(state)):
+        raise ValueError(
+            "orbital example: relative_state must be 4 finite numbers (x, y, xdot, ydot), "
+            f"got {relative_state!r}"
+        )
+    return state
+
+
+def orbital_args(
+    omega: float = 0.05,
+    psi0: float = 1.0,
+    *,
+    mean_motion: float = LEO_MEAN_MOTION,
+    relative_state=ORBITAL_STATE,
+) -> PyTree:
+    """The parameters of the orbital examples: a target drifting in Hill's frame of a
+    400 km circular orbit and tumbling at ω, the paper's arm (L = (10, 10, 2) m, C₀ = 0).
+
+    The frame is Hill's: x radial (away from the Earth), y along-track, the arm's base at
+    its origin. At t = 0 the target is at (6, 14) m, moving at (0.02, −0.08) m/s, its
+    orientation ψ₀ = 1 rad. Over the docking's tens of seconds it stays within 20 m of the
+    base; orbital mechanics bends its path away from the straight line by 0.13 m in 40 s,
+    and over an orbit it drifts along-track by −(6n x₀ + 3ẏ₀) ≈ 0.2 m/s on average.
+
+    **Arguments:**
+
+    - `omega`: the tumble rate ω (rad/s) in Hill's frame; a scalar.
+    - `psi0`: the target orientation at t = 0 (rad).
+    - `mean_motion`: n (rad/s), > 0; default that of a 400 km orbit, 1.131e-3 rad/s.
+    - `relative_state`: (x₀, y₀, ẋ₀, ẏ₀) (m, m/s); default `ORBITAL_STATE`.
+
+    **Returns:**
+
+    A dict of float64 arrays: `mean_motion`, `relative_state` (4,), `psi0`, `omega`,
+    `orbit_radius` (a = (μ/n²)^(1/3), for [`dockhomotopy.relative_motion_field`][]),
+    `link_lengths` (3,), `C0` (5,). ω and ψ₀ are array leaves, so one compiled solver
+    serves a sweep over either.
+
+    Raises a one-line `ValueError` for n ≤ 0, non-finite numbers or a state not of 4.
+    """
+    state = _check_orbital(omega, psi0, mean_motion, relative_state)
+    return {
+        "mean_motion": jnp.asarray(mean_motion, dtype=jnp.float64),
+        "orbit_radius": jnp.asarray((EARTH_MU / mean_motion**2) ** (1.0 / 3.0), jnp.float64),
+        "relative_state": jnp.asarray(state),
+        "psi0": jnp.asarray(psi0, dtype=jnp.float64),
+        "omega": jnp.asarray(omega, dtype=jnp.float64),
+        "link_lengths": jnp.array([10.0, 10.0, 2.0]),
+        "C0": jnp.zeros(5),
+    }
+
+
+def orbital_example(omega: float = 0.05, **kwargs) -> tuple[DockingProblem, PyTree]:
+    """A target in Clohessy–Wiltshire relative motion, tumbling: Problem 1, pose match.
+
+    The target's position is [`dockhomotopy.ClohessyWiltshireTarget`][] in closed form,
+    its orientation [`dockhomotopy.TumblingTarget`][] ψ_t = ψ₀ + ω t; the paper's arm
+    (n = 5, m = 3, 9 unknowns) must match (x, y, ψ) at a free t_f with φ = q̇ᵀq̇. The
+    tumble makes t_f finite: waiting costs the gripper a turn of ω per second.
+
+    **Arguments:**
+
+    - `omega`: the tumble rate ω (rad/s).
+    - `kwargs`: the other parameters of [`dockhomotopy.orbital_args`][].
+
+    **Returns:**
+
+    `(problem, args)`.
+    """
+    target = PoseTarget(ClohessyWiltshireTarget(), TumblingTarget())
+    problem = DockingProblem(PlanarManipulator(3), target, kind=1)
+    return problem, orbital_args(omega, **kwargs)
+
+
+def orbital_ode_example(omega: float = 0.05, **kwargs) -> tuple[DockingProblem, PyTree]:
+    """The target of [`dockhomotopy.orbital_example`][] moving under two-body gravity,
+    its position integrated by diffrax: Problem 1, pose match.
+
+    The position is an [`dockhomotopy.ODETarget`][] of
+    [`dockhomotopy.relative_motion_field`][] (the nonlinear equations that the
+    Clohessy–Wiltshire ones linearise) from the same state; the orientation tumbles at ω.
+    At these distances (20 m of a 6778 km orbit) the two motions differ by less than a
+    micrometre over a minute, so the two examples' roots agree to about that.
+
+    **Arguments:**
+
+    - `omega`: the tumble rate ω (rad/s).
+    - `kwargs`: the other parameters of [`dockhomotopy.orbital_args`][].
+
+    **Returns:**
+
+    `(problem, args)`.
+    """
+    position = ODETarget(relative_motion_field, outputs=(0, 1), initial_key="relative_state")
+    target = PoseTarget(position, TumblingTarget())
+    problem = DockingProblem(PlanarManipulator(3), target, kind=1)
+    return problem, orbital_args(omega, **kwargs)

@@ -2,7 +2,8 @@
 
 ```
 dockhomotopy reproduce --out DIR [--anchors N] [--seed S] [--quick] [--quiet]
-dockhomotopy solve --example {1,2,3} [--beta DEG] [--anchors N] [--seed S] [--json] [--quiet]
+dockhomotopy solve --example {1,2,3,orbital,orbital-ode} [--beta DEG] [--omega RAD_S] [--anchors N]
+                   [--seed S] [--json] [--quiet]
 dockhomotopy sweep --beta START:STOP:STEP --out FILE.csv [--anchors N] [--continuation] [--quiet]
                    [--workers N | --scheduler ADDRESS]
 ```
@@ -135,8 +136,43 @@ def _range(text: str) -> list[float]:
 # ----------------------------------------------------------------------------- the problems
 
 
-def _example(example: int, beta: float | None):
-    """`(problem, args, label)` for Example 1 (at beta degrees), 2 or 3."""
+# The named examples beyond the paper's three: `--example NAME`.
+ORBITAL_EXAMPLES = {
+    "orbital": "target in Clohessy-Wiltshire relative motion (closed form), tumbling at omega",
+    "orbital-ode": "the same target under two-body gravity, integrated by diffrax, tumbling",
+}
+
+
+def _example_name(text: str) -> int | str:
+    """`--example`: 1, 2 or 3 (the paper's), or a name of `ORBITAL_EXAMPLES`."""
+    if text in ("1", "2", "3"):
+        return int(text)
+    if text in ORBITAL_EXAMPLES:
+        return text
+    choices = ", ".join(["1", "2", "3", *ORBITAL_EXAMPLES])
+    raise argparse.ArgumentTypeError(f"invalid choice: {text} (choose from {choices})")
+
+
+def _orbital(example: str, omega: float | None):
+    """`(problem, args, label)` for a named orbital example at tumble rate omega (rad/s)."""
+    omega = 0.05 if omega is None else omega
+    make = dh.orbital_example if example == "orbital" else dh.orbital_ode_example
+    problem, args = make(omega)
+    what = "closed-form CW" if example == "orbital" else "two-body ODE"
+    return problem, args, f"Orbital target ({what}, Problem 1, omega = {omega:g} rad/s)"
+
+
+def _example(example: int | str, beta: float | None, omega: float | None = None):
+    """`(problem, args, label)` for Example 1 (at beta degrees), 2 or 3, or a named
+    orbital example (at omega rad/s)."""
+    if isinstance(example, str):
+        if beta is not None:
+            raise ValueError(f"--beta applies to --example 1 only, not {example}")
+        return _orbital(example, omega)
+    if omega is not None:
+        raise ValueError(
+            f"--omega applies to the orbital examples only ({', '.join(ORBITAL_EXAMPLES)})"
+        )
     if example == 1:
         beta = 45.0 if beta is None else beta
         problem, args = dh.example1(beta)
@@ -177,11 +213,13 @@ def _run_solve(ns) -> int:
         _plot_module("--plot")
     if ns.animate is not None:
         _plot_module("--animate").check_animation_path(ns.animate, "--animate")
-    problem, args, label = _example(ns.example, ns.beta)
+    problem, args, label = _example(ns.example, ns.beta, ns.omega)
     check_solve_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
     beta = (45.0 if ns.beta is None else ns.beta) if ns.example == 1 else None
     meta = {"command": "solve", "example": ns.example, "beta_deg": beta, "seed": ns.seed}
+    if isinstance(ns.example, str):
+        meta["omega"] = float(args["omega"])
     report, _, _ = timed_solve(
         label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet
     )
@@ -410,12 +448,13 @@ def _add_solve(p) -> None:
     """The options of `solve`."""
     p.add_argument(
         "--example",
-        type=int,
-        choices=(1, 2, 3),
+        type=_example_name,
         required=True,
+        metavar="{1,2,3," + ",".join(ORBITAL_EXAMPLES) + "}",
         help="1: pose match, target (10t, 10 + 10t, beta) (Problem 1); 2: pose and "
         "velocity match, target (10t, 10 + 10t, t) (Problem 2); 3: position and "
-        "velocity match, same target (Problem 2)",
+        "velocity match, same target (Problem 2); "
+        + "; ".join(f"{k}: {v} (Problem 1)" for k, v in ORBITAL_EXAMPLES.items()),
     )
     p.add_argument(
         "--beta",
@@ -423,6 +462,13 @@ def _add_solve(p) -> None:
         default=None,
         metavar="DEG",
         help="Example 1's target orientation in degrees (default 45); Example 1 only",
+    )
+    p.add_argument(
+        "--omega",
+        type=_finite_float,
+        default=None,
+        metavar="RAD_S",
+        help="the orbital examples' tumble rate in rad/s (default 0.05); orbital examples only",
     )
     _common_options(p, DEFAULT_ANCHORS, f"number of random anchors (default {DEFAULT_ANCHORS})")
     p.add_argument(
@@ -627,7 +673,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # argparse takes "-180:180:15" for an option; glue such values to their option instead.
     for i in range(len(argv) - 1, 0, -1):
-        if argv[i - 1] in ("--beta",) and argv[i][:1] == "-" and argv[i][1:2].isdigit():
+        if argv[i - 1] in ("--beta", "--omega") and argv[i][:1] == "-" and argv[i][1:2].isdigit():
             argv[i - 1 : i + 1] = [f"{argv[i - 1]}={argv[i]}"]
     try:
         ns = parser.parse_args(argv)

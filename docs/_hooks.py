@@ -20,6 +20,7 @@ GROUPS = {
     "_ocp": "formulation",
     "_robots": "formulation",
     "_targets": "formulation",
+    "_orbital": "formulation",
     "_examples": "examples",
 }
 CATCH_ALL = "solving"

@@ -113,6 +113,24 @@ def test_solve_beta_and_text_output(solve_json):
     assert f"{payload['reached']}/{payload['anchors']}" in text.splitlines()[1]
 
 
+def test_solve_orbital_example(tmp_path):
+    # A named example: the tumbling CW target, its tumble rate in the metadata, a figure.
+    path = tmp_path / "orbital.png"
+    argv = ["solve", "--example", "orbital", "--omega", "0.05", "--anchors", "8", "--json"]
+    code, out, err = run(argv + ["--plot", str(path)])
+    assert code == 0, err
+    payload = json.loads(out)
+    validate_output(payload, "report")
+    meta = payload["meta"]
+    assert meta["example"] == "orbital" and meta["omega"] == 0.05 and meta["beta_deg"] is None
+    assert payload["reached"] >= 6
+    best = payload["solutions"][0]
+    assert best["residual"] <= 1e-10 and best["t_f"] == pytest.approx(40.954145, abs=1e-5)
+    assert path.stat().st_size > MIN_PNG_BYTES
+    code, text, err = run(["solve", "--example", "orbital", "--anchors", "8", "--quiet"])
+    assert code == 0 and text.splitlines()[0].startswith("Orbital target (closed-form CW")
+
+
 def test_solve_writes_a_plot_and_an_animation(solve_json, tmp_path):
     from PIL import Image
 
@@ -132,7 +150,10 @@ def test_solve_writes_a_plot_and_an_animation(solve_json, tmp_path):
         (["frobnicate"], "invalid choice"),
         (["solve"], "--example"),
         (["solve", "--example", "4"], "invalid choice: 4"),
-        (["solve", "--example", "x"], "invalid int value"),
+        (["solve", "--example", "x"], "invalid choice: x (choose from 1, 2, 3, orbital"),
+        (["solve", "--example", "orbital", "--beta", "10"], "--beta applies to --example 1"),
+        (["solve", "--example", "1", "--omega", "0.1"], "--omega applies to the orbital"),
+        (["solve", "--example", "orbital", "--omega", "inf"], "finite number"),
         (["solve", "--example", "1", "--anchors", "0"], "integer >= 1, got 0"),
         (["solve", "--example", "1", "--anchors", "2.5"], "integer >= 1"),
         (["solve", "--example", "1", "--beta", "nan"], "finite number"),
@@ -177,7 +198,10 @@ def test_bad_arguments(argv, message, tmp_path, monkeypatch):
     "command, options",
     [
         ("reproduce", ["--out", "--anchors", "--seed", "--quick", "--animate"]),
-        ("solve", ["--example", "--beta", "--seed", "--json", "--plot", "--animate", "--quiet"]),
+        (
+            "solve",
+            ["--example", "--beta", "--omega", "--seed", "--json", "--plot", "--animate"],
+        ),
         ("sweep", ["--beta", "--anchors", "--continuation", "--out", "--plot", "--quiet"]),
     ],
 )
