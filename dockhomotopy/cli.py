@@ -560,6 +560,7 @@ _COMMANDS = (
         "solve",
         "solve one example from many random anchors",
         "Track the homotopy from random anchors for one of the paper's examples "
+        "(1, 2, 3) or a named one (orbital: a drifting, tumbling target in orbit) "
         "and report the distinct solutions found, sorted by cost.",
     ),
     (

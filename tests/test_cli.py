@@ -113,11 +113,11 @@ def test_solve_beta_and_text_output(solve_json):
     assert f"{payload['reached']}/{payload['anchors']}" in text.splitlines()[1]
 
 
-def test_solve_orbital_example(tmp_path):
-    # A named example: the tumbling CW target, its tumble rate in the metadata, a figure.
-    path = tmp_path / "orbital.png"
+def test_solve_orbital_example():
+    # A named example: the tumbling CW target, its tumble rate in the metadata. (Its figure
+    # is drawn by notebook 05; --plot is the same code for every example.)
     argv = ["solve", "--example", "orbital", "--omega", "0.05", "--anchors", "8", "--json"]
-    code, out, err = run(argv + ["--plot", str(path)])
+    code, out, err = run(argv)
     assert code == 0, err
     payload = json.loads(out)
     validate_output(payload, "report")
@@ -126,7 +126,6 @@ def test_solve_orbital_example(tmp_path):
     assert payload["reached"] >= 6
     best = payload["solutions"][0]
     assert best["residual"] <= 1e-10 and best["t_f"] == pytest.approx(40.954145, abs=1e-5)
-    assert path.stat().st_size > MIN_PNG_BYTES
     code, text, err = run(["solve", "--example", "orbital", "--anchors", "8", "--quiet"])
     assert code == 0 and text.splitlines()[0].startswith("Orbital target (closed-form CW")
 

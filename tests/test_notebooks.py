@@ -15,6 +15,7 @@ SMALL = {
     "DOCKHOMOTOPY_NOTEBOOK_ANCHORS": "8",
     "DOCKHOMOTOPY_NOTEBOOK_BETAS": "3",
     "DOCKHOMOTOPY_NOTEBOOK_FRAMES": "4",
+    "DOCKHOMOTOPY_NOTEBOOK_OMEGAS": "2",
 }
 
 # A cell that draws: a figure of dockhomotopy.plot, of pyplot, or an image shown.
@@ -35,6 +36,7 @@ def test_there_are_notebooks():
         "02_probability_one.ipynb",
         "03_beta_sweep.ipynb",
         "04_soft_docking.ipynb",
+        "05_orbital_targets.ipynb",
     } <= names
 
 
