@@ -259,7 +259,9 @@ class ODETarget(AbstractTarget):
     """
 
     vector_field: Callable[[Scalar, PyTree, PyTree], PyTree]
-    outputs: tuple[int, ...] | None = eqx.field(static=True, default=None)
+    outputs: tuple[int, ...] | None = eqx.field(
+        static=True, default=None, converter=lambda x: None if x is None else tuple(map(int, x))
+    )
     initial_key: str = eqx.field(static=True, default="target_state")
     solver: diffrax.AbstractSolver = diffrax.Tsit5()
     rtol: float = eqx.field(static=True, default=1e-12)
