@@ -235,10 +235,11 @@ class PoseTarget(AbstractTarget):
 class ODETarget(AbstractTarget):
     """A target whose motion is the solution of its own ODE, integrated by diffrax.
 
-    The state y(t) solves ẏ = f(t, y, args) from y(0) = `args[initial_key]`; the target is
-    r_t(t) = y(t)[outputs] (all of y by default). Each evaluation integrates from 0 to t
-    over the normalised time s = τ/t ∈ [0, 1] (so t may be zero or negative, as a homotopy
-    curve may ask), with an adaptive step under tolerances `rtol`, `atol`.
+    The state y(t), a vector of shape `(k,)`, solves ẏ = f(t, y, args) from y(0) =
+    `args[initial_key]`; the target is r_t(t) = y(t)[outputs] (all of y by default). Each
+    evaluation integrates from 0 to t over the normalised time s = τ/t ∈ [0, 1] (so t may be
+    zero or negative, as a homotopy curve may ask), with an adaptive step under tolerances
+    `rtol`, `atol`.
 
     Derivatives in t come from the ODE itself, not from differentiating the integrator:
     ẏ(t) = f(t, y(t)), so ṙ_t and r̈_t (and any higher derivative the tracker's Jacobian
@@ -249,8 +250,8 @@ class ODETarget(AbstractTarget):
 
     **Fields:**
 
-    - `vector_field`: `f(t, y, args) -> dy/dt`, a JAX function (e.g.
-        [`dockhomotopy.relative_motion_field`][]).
+    - `vector_field`: `f(t, y, args) -> dy/dt`, a JAX function of a scalar t and a `(k,)`
+        array y returning a `(k,)` array (e.g. [`dockhomotopy.relative_motion_field`][]).
     - `outputs`: the indices of y that make r_t; default all of them.
     - `initial_key`: the key of y(0) in `args`.
     - `solver`: a diffrax solver; default `diffrax.Tsit5()`.
@@ -258,7 +259,7 @@ class ODETarget(AbstractTarget):
     - `max_steps`: the step budget of one integration.
     """
 
-    vector_field: Callable[[Scalar, PyTree, PyTree], PyTree]
+    vector_field: Callable[[Scalar, Float[Array, " k"], PyTree], Float[Array, " k"]]
     outputs: tuple[int, ...] | None = eqx.field(
         static=True, default=None, converter=lambda x: None if x is None else tuple(map(int, x))
     )
@@ -328,7 +329,7 @@ def _ode_state_jvp(primals, tangents):
     t_target, t_t, t_args = tangents
     if any(jax.tree_util.tree_leaves(x) for x in (t_target, t_args)):
         # Sensitivities in y(0) or the field's parameters: forward mode through the solve.
-        return eqx.filter_jvp(lambda *p: target._integrate(*p[1:]), primals, tangents)
+        return eqx.filter_jvp(lambda tg, t_, a: tg._integrate(t_, a), primals, tangents)
     y = _ode_state(target, t, args)
     if t_t is None:
         return y, jnp.zeros_like(y)
