@@ -216,8 +216,10 @@ _start_jit = eqx.filter_jit(start)
 _finish_jit = eqx.filter_jit(finish)
 _run_pool_jit = eqx.filter_jit(run_pool)
 
-# Each tier of the pool is this many times narrower than the one before.
+# Each tier of the pool is this many times narrower than the one before, and the narrowest
+# has this many slots: each tier is one more program to compile.
 _TIER_RATIO = 8
+_NARROWEST = 16
 
 
 def run_tiers(
@@ -239,7 +241,7 @@ def run_tiers(
     rounds = _FIRST_ROUNDS
     while True:
         narrower = padded(width // _TIER_RATIO)
-        narrower = narrower if narrower < width else 0
+        narrower = narrower if _NARROWEST <= narrower < width else 0
         pool, more = new_pool(width), True
         while more:
             started = time.perf_counter()
