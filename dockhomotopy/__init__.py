@@ -40,6 +40,10 @@ from ._examples import orbital_args as orbital_args
 from ._examples import orbital_example as orbital_example
 from ._examples import orbital_ode_example as orbital_ode_example
 from ._examples import weighted_example as weighted_example
+from ._files import check_writable as check_writable
+from ._files import json_text as json_text
+from ._files import write_bytes as write_bytes
+from ._files import write_text as write_text
 from ._homotopy._batch import track_batch as track_batch
 from ._homotopy._interpolation import CurvePoint as CurvePoint
 from ._homotopy._iterate import AbstractTracker as AbstractTracker
@@ -90,7 +94,9 @@ from ._orbital import relative_motion_field as relative_motion_field
 from ._problem import AbstractProblem as AbstractProblem
 from ._reproduce import ReproducedCase as ReproducedCase
 from ._reproduce import ReproduceReport as ReproduceReport
+from ._reproduce import check_solve_fits as check_solve_fits
 from ._reproduce import reproduce as reproduce
+from ._reproduce import timed_solve as timed_solve
 from ._robots import AbstractRobot as AbstractRobot
 from ._robots import PlanarManipulator as PlanarManipulator
 from ._solve import BOUNDED_OPTIONS as BOUNDED_OPTIONS

@@ -159,7 +159,9 @@ def setup(*, enabled: bool = True, warn: Callable[[str], None] | None = None) ->
     return decided
 
 
-def use_compile_cache() -> Path | None:
+def use_compile_cache(
+    *, enabled: bool = True, warn: Callable[[str], None] | None = None
+) -> Path | None:
     """Keeps the programs JAX compiles in this process on disk, and loads those an earlier
     process compiled instead of compiling them again (JAX's persistent compilation cache).
 
@@ -179,7 +181,13 @@ def use_compile_cache() -> Path | None:
     Nothing else changes: results, result codes and errors are those of an uncached run
     (see the `dockhomotopy._cache` module docstring for equinox's runtime errors).
 
+    **Arguments:**
+
+    - `enabled`: False configures nothing (the command's `--no-cache`), as
+        `DOCKHOMOTOPY_CACHE=0` does.
+    - `warn`: called with each one-line warning instead of `warnings.warn`.
+
     **Returns:** the directory compiled programs go to (yours, when you configured JAX's
     cache), or None when no cache is on.
     """
-    return setup()
+    return setup(enabled=enabled, warn=warn)

@@ -6,7 +6,8 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
-from typing import Any
+from pathlib import Path
+from typing import Any, ClassVar
 
 import jax
 import numpy as np
@@ -61,6 +62,12 @@ def timed_solve(
     return report, anchors, seconds
 
 
+def animation_filename(figure_filename: str) -> str:
+    """The animation that goes with a case's figure: `fig3_example1_beta45.png` ->
+    `docking_example1_beta45.gif`."""
+    return "docking_" + Path(figure_filename).stem.split("_", 1)[-1] + ".gif"
+
+
 @dataclasses.dataclass
 class ReproducedCase:
     """One of the paper's figures of an optimal motion, solved again.
@@ -80,6 +87,11 @@ class ReproducedCase:
     report: SolveReport | None = None
     anchors: Any = None
     seconds: float = 0.0
+
+    @property
+    def animation_filename(self) -> str:
+        """The file of this case's animation (`reproduce --animate`)."""
+        return animation_filename(self.paper.filename)
 
     @property
     def matches_paper(self) -> bool:
@@ -160,6 +172,17 @@ class ReproduceReport:
     - `notes`: the paragraphs that explain the differences from the paper.
     """
 
+    DEFAULT_ANCHORS: ClassVar[int] = DEFAULT_ANCHORS
+    """Anchors per case of `reproduce()`."""
+    QUICK_ANCHORS: ClassVar[int] = QUICK_ANCHORS
+    """Anchors per case of `reproduce(quick=True)`."""
+    STAGES: ClassVar[int] = STAGES
+    """The stages of `dockhomotopy reproduce` that it logs, the figures last."""
+    ZERO_CURVE_FIGURE: ClassVar[int] = _paper.ZERO_CURVE_FIGURE
+    """The paper's figure number of Example 3's zero curve."""
+    ZERO_CURVE_FILENAME: ClassVar[str] = _paper.ZERO_CURVE_FILENAME
+    """The file of that figure."""
+
     anchors: int
     seed: int
     quick: bool
@@ -170,6 +193,17 @@ class ReproduceReport:
     zero_curve: dict
     curve: Any
     notes: list[str]
+
+    @staticmethod
+    def filenames(animate: bool = False) -> list[str]:
+        """The files `dockhomotopy reproduce --out DIR` writes in DIR: `results.json`,
+        `results.md`, the figures of the four cases and of the zero curve, and with
+        `animate` an animation of each case."""
+        names = ["results.json", "results.md", *(c.filename for c in _paper.CASES)]
+        names.append(_paper.ZERO_CURVE_FILENAME)
+        if animate:
+            names += [animation_filename(c.filename) for c in _paper.CASES]
+        return names
 
     @property
     def header(self) -> str:

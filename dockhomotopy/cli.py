@@ -30,10 +30,9 @@ from pathlib import Path
 import jax
 
 import dockhomotopy as dh
+from dockhomotopy import check_writable, json_text, write_bytes, write_text
 
-from . import _cache, _paper
-from ._files import check_writable, json_text, write_bytes, write_text
-from ._reproduce import DEFAULT_ANCHORS, QUICK_ANCHORS, STAGES, check_solve_fits, timed_solve
+_REPORT = dh.ReproduceReport
 
 # A sweep grid larger than this is almost surely a typo in START:STOP:STEP.
 MAX_SWEEP_VALUES = 10_000
@@ -214,13 +213,13 @@ def _run_solve(ns) -> int:
     if ns.animate is not None:
         _plot_module("--animate").check_animation_path(ns.animate, "--animate")
     problem, args, label = _example(ns.example, ns.beta, ns.omega)
-    check_solve_fits(ns.anchors, problem)
+    dh.check_solve_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
     beta = (45.0 if ns.beta is None else ns.beta) if ns.example == 1 else None
     meta = {"command": "solve", "example": ns.example, "beta_deg": beta, "seed": ns.seed}
     if isinstance(ns.example, str):
         meta["omega"] = float(args["omega"])
-    report, _, _ = timed_solve(
+    report, _, _ = dh.timed_solve(
         label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet
     )
     if ns.json:
@@ -270,7 +269,7 @@ def _run_sweep(ns) -> int:
         _plot_module("--plot")
     values = ns.beta
     problem, _ = dh.example1(values[0])
-    check_solve_fits(ns.anchors, problem)
+    dh.check_solve_fits(ns.anchors, problem)
     meta = {"command": "sweep", "example": 1, "seed": ns.seed}
     executor = _executor(ns)
     try:
@@ -348,19 +347,13 @@ def _draw_figures(report: dh.ReproduceReport, out: Path, plot) -> list[Path]:
     else:
         shape = f"no anchor reached a solution; the longest curve, ended by {zero['result']}"
     title = (
-        f"Fig. {_paper.ZERO_CURVE_FIGURE} reproduced: zero curve of Example 3 from "
+        f"Fig. {_REPORT.ZERO_CURVE_FIGURE} reproduced: zero curve of Example 3 from "
         f"anchor #{zero['anchor_index']}\n({shape})"
     )
     names = report.cases["example3"].problem.unknown_names
-    path = out / _paper.ZERO_CURVE_FILENAME
+    path = out / _REPORT.ZERO_CURVE_FILENAME
     _save_figure(plot.zero_curve(report.curve, component="t_f", names=names, title=title), path)
     return files + [path]
-
-
-def _animation_name(figure_filename: str) -> str:
-    # fig3_example1_beta45.png -> docking_example1_beta45.gif
-    stem = Path(figure_filename).stem
-    return "docking_" + stem.split("_", 1)[-1] + ".gif"
 
 
 def _run_reproduce(ns) -> int:
@@ -368,20 +361,19 @@ def _run_reproduce(ns) -> int:
     out = Path(ns.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: is a file, not a directory")
-    names = ["results.json", "results.md", *(c.filename for c in _paper.CASES)]
-    animations = [_animation_name(c.filename) for c in _paper.CASES] if ns.animate else []
-    for name in names + [_paper.ZERO_CURVE_FILENAME] + animations:
+    for name in _REPORT.filenames(animate=ns.animate):
         check_writable(out / name, "--out")
-    num = ns.anchors if ns.anchors is not None else (QUICK_ANCHORS if ns.quick else DEFAULT_ANCHORS)
+    default = _REPORT.QUICK_ANCHORS if ns.quick else _REPORT.DEFAULT_ANCHORS
+    num = ns.anchors if ns.anchors is not None else default
     report = dh.reproduce(num, seed=ns.seed, quick=ns.quick, log=_log, progress=not ns.quiet)
     out.mkdir(parents=True, exist_ok=True)
-    _log(f"[6/{STAGES}] figures")
+    _log(f"[{_REPORT.STAGES}/{_REPORT.STAGES}] figures")
     start = time.perf_counter()
     files = _draw_figures(report, out, plot)
     if ns.animate:
         for case in report.cases.values():
             if case.report.best is not None:
-                path = out / _animation_name(case.paper.filename)
+                path = out / case.animation_filename
                 plot.animate(case.problem, case.report.best.w, case.args, path)
                 files.append(path)
     _log(f"  done ({time.perf_counter() - start:.1f} s)")
@@ -429,12 +421,15 @@ def _add_reproduce(p) -> None:
         "--out", required=True, metavar="DIR", help="directory for the results (created if missing)"
     )
     _common_options(
-        p, None, f"anchors per case (default {DEFAULT_ANCHORS}, or {QUICK_ANCHORS} with --quick)"
+        p,
+        None,
+        f"anchors per case (default {_REPORT.DEFAULT_ANCHORS}, "
+        f"or {_REPORT.QUICK_ANCHORS} with --quick)",
     )
     p.add_argument(
         "--quick",
         action="store_true",
-        help=f"a smoke test: {QUICK_ANCHORS} anchors per case (unless --anchors is "
+        help=f"a smoke test: {_REPORT.QUICK_ANCHORS} anchors per case (unless --anchors is "
         "given); the answers may miss solutions",
     )
     p.add_argument(
@@ -470,7 +465,9 @@ def _add_solve(p) -> None:
         metavar="RAD_S",
         help="the orbital examples' tumble rate in rad/s (default 0.05); orbital examples only",
     )
-    _common_options(p, DEFAULT_ANCHORS, f"number of random anchors (default {DEFAULT_ANCHORS})")
+    _common_options(
+        p, _REPORT.DEFAULT_ANCHORS, f"number of random anchors (default {_REPORT.DEFAULT_ANCHORS})"
+    )
     p.add_argument(
         "--json",
         action="store_true",
@@ -684,7 +681,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet = ns.quiet
     stop = _Interrupts()
     try:
-        _cache.setup(enabled=not ns.no_cache, warn=lambda m: _log(f"dockhomotopy: warning: {m}"))
+        dh.use_compile_cache(
+            enabled=not ns.no_cache, warn=lambda m: _log(f"dockhomotopy: warning: {m}")
+        )
         return ns.run(ns)
     except ValueError as e:
         print(f"dockhomotopy: error: {e}", file=sys.stderr)

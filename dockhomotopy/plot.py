@@ -35,8 +35,7 @@ except ImportError as e:
         "pip install 'dockhomotopy[plot]'"
     ) from e
 
-from ._analysis import alpha_turning_points
-from ._files import check_writable, write_bytes
+from dockhomotopy import alpha_turning_points, check_writable, write_bytes
 
 __all__ = [
     "robot_snapshots",

@@ -165,7 +165,7 @@ def test_the_users_jax_cache_is_left_alone(tmp_path):
 @pytest.mark.parametrize("flag, enabled", [([], True), (["--no-cache"], False)])
 def test_the_command_line_switch(flag, enabled, monkeypatch):
     seen = []
-    monkeypatch.setattr(cli._cache, "setup", lambda **kwargs: seen.append(kwargs["enabled"]))
+    monkeypatch.setattr(cli.dh, "use_compile_cache", lambda **kw: seen.append(kw["enabled"]))
     monkeypatch.setattr(cli, "_run_solve", lambda ns: 0)
     assert cli.main(["solve", "--example", "1", *flag]) == 0
     assert seen == [enabled]

@@ -147,3 +147,35 @@ def test_a_slow_test_named_by_its_node_id_runs(pytester):
     pytester.makepyfile(test_selection=_SELECTION)
     result = pytester.runpytest(*_QUIET, "--strict-markers", "-v", "test_selection.py::test_slow")
     assert re.findall(r"::(test_\w+) PASSED", result.stdout.str()) == ["test_slow"]
+
+
+def test_the_command_line_and_the_plots_use_only_the_public_api():
+    # Layers stay apart: `cli.py` and `plot.py` are consumers of `dockhomotopy`'s public
+    # names, never of its private modules.
+    import ast
+
+    package = Path(__file__).resolve().parents[1] / "dockhomotopy"
+    for name in ("cli.py", "plot.py"):
+        tree = ast.parse((package / name).read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+                parts = (node.module or "").split(".") + [a.name for a in node.names]
+                private = any(p.startswith("_") for p in parts)
+                assert not private, f"{name}:{node.lineno} imports a private name"
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    assert "._" not in alias.name, f"{name}:{node.lineno} imports {alias.name}"
+            elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+                if node.value.id == "dh" and node.attr.startswith("_"):
+                    assert node.attr.startswith("__"), f"{name}:{node.lineno} uses dh.{node.attr}"
+
+
+def test_reproduce_names_its_files():
+    import dockhomotopy as dh
+
+    names = dh.ReproduceReport.filenames()
+    assert names[:2] == ["results.json", "results.md"] and len(names) == 7
+    assert dh.ReproduceReport.ZERO_CURVE_FILENAME in names
+    animated = dh.ReproduceReport.filenames(animate=True)
+    assert animated[:7] == names and len(animated) == 11
+    assert all(n.startswith("docking_") and n.endswith(".gif") for n in animated[7:])
