@@ -36,6 +36,8 @@ from ._examples import example1_args as example1_args
 from ._examples import example2 as example2
 from ._examples import example2_args as example2_args
 from ._examples import example3 as example3
+from ._examples import free_floating_args as free_floating_args
+from ._examples import free_floating_example as free_floating_example
 from ._examples import orbital_args as orbital_args
 from ._examples import orbital_example as orbital_example
 from ._examples import orbital_ode_example as orbital_ode_example
@@ -98,6 +100,7 @@ from ._reproduce import check_solve_fits as check_solve_fits
 from ._reproduce import reproduce as reproduce
 from ._reproduce import timed_solve as timed_solve
 from ._robots import AbstractRobot as AbstractRobot
+from ._robots import FreeFloatingManipulator as FreeFloatingManipulator
 from ._robots import PlanarManipulator as PlanarManipulator
 from ._solve import BOUNDED_OPTIONS as BOUNDED_OPTIONS
 from ._solve import SolveReport as SolveReport

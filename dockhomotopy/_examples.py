@@ -1,5 +1,5 @@
-"""The paper's three examples (Section 4), a weighted variant and orbital targets, as
-(problem, args)."""
+"""The paper's three examples (Section 4), a weighted variant, orbital targets and a
+free-floating base, as (problem, args)."""
 
 import math
 
@@ -15,7 +15,7 @@ from ._orbital import (
     TumblingTarget,
     relative_motion_field,
 )
-from ._robots import PlanarManipulator
+from ._robots import FreeFloatingManipulator, PlanarManipulator
 from ._targets import LinearTarget
 
 
@@ -241,3 +241,104 @@ def orbital_ode_example(omega: float = 0.05, **kwargs) -> tuple[DockingProblem, 
     target = PoseTarget(position, TumblingTarget())
     problem = DockingProblem(PlanarManipulator(3), target, kind=1)
     return problem, orbital_args(omega, **kwargs)
+
+
+FREE_FLOATING_MASSES = {
+    "base_mass": 2000.0,
+    "link_masses": (200.0, 200.0, 40.0),
+    "base_inertia": 3000.0,
+    "link_inertias": (200.0 * 10.0**2 / 12, 200.0 * 10.0**2 / 12, 40.0 * 2.0**2 / 12),
+}
+"""The free-floating example's masses (kg) and inertias (kg m², about each body's centre of
+mass). The paper states none: these are our choice, of a servicing spacecraft's order (a
+2 t base; 10 m links of 200 kg, as the 17 m, 1.8 t SSRMS; a 40 kg wrist and gripper). The
+inertias are uniform rods' mL²/12 and a 3 m cube's m(a² + b²)/12."""
+
+
+def free_floating_args(
+    beta_deg=45.0,
+    *,
+    base_mass: float = FREE_FLOATING_MASSES["base_mass"],
+    link_masses=FREE_FLOATING_MASSES["link_masses"],
+    link_lengths=(10.0, 10.0, 2.0),
+) -> PyTree:
+    """The parameters of the free-floating example: Example 1's target (10t, 10 + 10t, β)
+    and arm (L = (10, 10, 2) m, C₀ = 0, the base at the origin at t = 0), with masses.
+
+    **Arguments:**
+
+    - `beta_deg`: the target orientation β in degrees.
+    - `base_mass`: m₀ (kg), > 0; default 2000.
+    - `link_masses`: (m₁, …, m_k) (kg), each > 0; default (200, 200, 40).
+    - `link_lengths`: (L₁, …, L_k) (m), each > 0; default the paper's (10, 10, 2).
+
+    **Returns:**
+
+    A dict of float64 arrays: `r0` (3,), `v` (3,) (the target), `link_lengths` (k,),
+    `link_masses` (k,), `base_mass` (), `base_position` (2,) = 0, `C0` (k,) = 0 and, when
+    the masses are the defaults, `link_inertias` (k,) and `base_inertia` ()
+    (`FREE_FLOATING_MASSES`; otherwise uniform rods, and no base inertia).
+
+    Raises a one-line `ValueError` for a length or mass ≤ 0 or not finite, or lengths and
+    masses of different counts.
+    """
+    lengths = np.asarray(link_lengths, dtype=np.float64)
+    masses = np.asarray(link_masses, dtype=np.float64)
+    base = np.asarray(base_mass, dtype=np.float64)
+    if lengths.ndim != 1 or lengths.size == 0 or masses.shape != lengths.shape:
+        raise ValueError(
+            "free-floating example: link_lengths and link_masses must be two lists of the "
+            f"same length, got shapes {lengths.shape} and {masses.shape}"
+        )
+    for name, value in (("link_lengths", lengths), ("link_masses", masses), ("base_mass", base)):
+        if not np.all(np.isfinite(value)) or not np.all(value > 0):
+            raise ValueError(
+                f"free-floating example: {name} must be finite and > 0, got {value.tolist()}"
+            )
+    if base.shape != ():
+        raise ValueError(f"free-floating example: base_mass must be a number, got {base_mass!r}")
+    beta = jnp.deg2rad(jnp.asarray(beta_deg, dtype=jnp.float64))
+    k = lengths.size
+    args = {
+        "r0": jnp.stack([jnp.zeros_like(beta), jnp.full_like(beta, 10.0), beta], axis=-1),
+        "v": jnp.array([10.0, 10.0, 0.0]),
+        "link_lengths": jnp.asarray(lengths),
+        "link_masses": jnp.asarray(masses),
+        "base_mass": jnp.asarray(base),
+        "base_position": jnp.zeros(2),
+        "C0": jnp.zeros(k),
+        "link_inertias": jnp.asarray(masses * lengths**2 / 12),
+    }
+    defaults = FREE_FLOATING_MASSES
+    if float(base) == defaults["base_mass"] and masses.tolist() == list(defaults["link_masses"]):
+        args["base_inertia"] = jnp.asarray(defaults["base_inertia"])
+        args["link_inertias"] = jnp.asarray(defaults["link_inertias"])
+    return args
+
+
+def free_floating_example(
+    beta_deg: float = 45.0, lagrangian=None, **kwargs
+) -> tuple[DockingProblem, PyTree]:
+    """Example 1 with a free-floating base: Problem 1, pose match, the base's position the
+    reaction to the joints ([`dockhomotopy.FreeFloatingManipulator`][]).
+
+    The coordinates are the three link angles (n = 3, m = 3: 7 unknowns q̇(0), d, t_f);
+    φ = θ̇ᵀθ̇ (the joints' part of Example 1's cost: the base is not driven, so its motion
+    costs nothing). The centre of mass stays where it is at t = 0, and the arm reaches as
+    far as the shorter virtual links ℓ = L − w allow.
+
+    **Arguments:**
+
+    - `beta_deg`: the target orientation β in degrees.
+    - `lagrangian`: the running cost; default φ = q̇ᵀq̇ on the link angles.
+    - `kwargs`: the masses and lengths of [`dockhomotopy.free_floating_args`][].
+
+    **Returns:**
+
+    `(problem, args)`.
+    """
+    args = free_floating_args(beta_deg, **kwargs)
+    robot = FreeFloatingManipulator(int(args["link_lengths"].shape[0]))
+    robot.check_args(args)
+    problem = DockingProblem(robot, LinearTarget(), lagrangian, kind=1)
+    return problem, args

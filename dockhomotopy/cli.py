@@ -2,8 +2,8 @@
 
 ```
 dockhomotopy reproduce --out DIR [--anchors N] [--seed S] [--quick] [--quiet]
-dockhomotopy solve --example {1,2,3,orbital,orbital-ode} [--beta DEG] [--omega RAD_S] [--anchors N]
-                   [--seed S] [--json] [--quiet]
+dockhomotopy solve --example {1,2,3,orbital,orbital-ode,free-floating} [--beta DEG]
+                   [--omega RAD_S] [--anchors N] [--seed S] [--json] [--quiet]
 dockhomotopy sweep --beta START:STOP:STEP --out FILE.csv [--anchors N] [--continuation] [--quiet]
                    [--workers N | --scheduler ADDRESS]
 ```
@@ -136,19 +136,20 @@ def _range(text: str) -> list[float]:
 
 
 # The named examples beyond the paper's three: `--example NAME`.
-ORBITAL_EXAMPLES = {
+NAMED_EXAMPLES = {
     "orbital": "target in Clohessy-Wiltshire relative motion (closed form), tumbling at omega",
     "orbital-ode": "the same target under two-body gravity, integrated by diffrax, tumbling",
+    "free-floating": "Example 1's target, the base floating freely (its centre of mass fixed)",
 }
 
 
 def _example_name(text: str) -> int | str:
-    """`--example`: 1, 2 or 3 (the paper's), or a name of `ORBITAL_EXAMPLES`."""
+    """`--example`: 1, 2 or 3 (the paper's), or a name of `NAMED_EXAMPLES`."""
     if text in ("1", "2", "3"):
         return int(text)
-    if text in ORBITAL_EXAMPLES:
+    if text in NAMED_EXAMPLES:
         return text
-    choices = ", ".join(["1", "2", "3", *ORBITAL_EXAMPLES])
+    choices = ", ".join(["1", "2", "3", *NAMED_EXAMPLES])
     raise argparse.ArgumentTypeError(f"invalid choice: {text} (choose from {choices})")
 
 
@@ -162,16 +163,23 @@ def _orbital(example: str, omega: float | None):
 
 
 def _example(example: int | str, beta: float | None, omega: float | None = None):
-    """`(problem, args, label)` for Example 1 (at beta degrees), 2 or 3, or a named
-    orbital example (at omega rad/s)."""
+    """`(problem, args, label)` for Example 1 (at beta degrees), 2 or 3, a named orbital
+    example (at omega rad/s) or the free-floating one (at beta degrees)."""
+    if example == "free-floating":
+        if omega is not None:
+            raise ValueError(
+                "--omega applies to the orbital examples only (orbital, orbital-ode), "
+                "not free-floating"
+            )
+        beta = 45.0 if beta is None else beta
+        problem, args = dh.free_floating_example(beta)
+        return problem, args, f"Example 1, free-floating base (Problem 1, beta = {beta:g} deg)"
     if isinstance(example, str):
         if beta is not None:
-            raise ValueError(f"--beta applies to --example 1 only, not {example}")
+            raise ValueError(f"--beta applies to --example 1 and free-floating only, not {example}")
         return _orbital(example, omega)
     if omega is not None:
-        raise ValueError(
-            f"--omega applies to the orbital examples only ({', '.join(ORBITAL_EXAMPLES)})"
-        )
+        raise ValueError("--omega applies to the orbital examples only (orbital, orbital-ode)")
     if example == 1:
         beta = 45.0 if beta is None else beta
         problem, args = dh.example1(beta)
@@ -215,9 +223,10 @@ def _run_solve(ns) -> int:
     problem, args, label = _example(ns.example, ns.beta, ns.omega)
     dh.check_solve_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
-    beta = (45.0 if ns.beta is None else ns.beta) if ns.example == 1 else None
+    with_beta = ns.example in (1, "free-floating")
+    beta = (45.0 if ns.beta is None else ns.beta) if with_beta else None
     meta = {"command": "solve", "example": ns.example, "beta_deg": beta, "seed": ns.seed}
-    if isinstance(ns.example, str):
+    if ns.example in ("orbital", "orbital-ode"):
         meta["omega"] = float(args["omega"])
     report, _, _ = dh.timed_solve(
         label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet
@@ -445,18 +454,19 @@ def _add_solve(p) -> None:
         "--example",
         type=_example_name,
         required=True,
-        metavar="{1,2,3," + ",".join(ORBITAL_EXAMPLES) + "}",
+        metavar="{1,2,3," + ",".join(NAMED_EXAMPLES) + "}",
         help="1: pose match, target (10t, 10 + 10t, beta) (Problem 1); 2: pose and "
         "velocity match, target (10t, 10 + 10t, t) (Problem 2); 3: position and "
         "velocity match, same target (Problem 2); "
-        + "; ".join(f"{k}: {v} (Problem 1)" for k, v in ORBITAL_EXAMPLES.items()),
+        + "; ".join(f"{k}: {v} (Problem 1)" for k, v in NAMED_EXAMPLES.items()),
     )
     p.add_argument(
         "--beta",
         type=_finite_float,
         default=None,
         metavar="DEG",
-        help="Example 1's target orientation in degrees (default 45); Example 1 only",
+        help="Example 1's target orientation in degrees (default 45); Examples 1 and "
+        "free-floating only",
     )
     p.add_argument(
         "--omega",
@@ -557,7 +567,8 @@ _COMMANDS = (
         "solve",
         "solve one example from many random anchors",
         "Track the homotopy from random anchors for one of the paper's examples "
-        "(1, 2, 3) or a named one (orbital: a drifting, tumbling target in orbit) "
+        "(1, 2, 3) or a named one (orbital: a drifting, tumbling target in orbit; "
+        "free-floating: Example 1 with a base that floats freely) "
         "and report the distinct solutions found, sorted by cost.",
     ),
     (

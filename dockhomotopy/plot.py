@@ -35,7 +35,12 @@ except ImportError as e:
         "pip install 'dockhomotopy[plot]'"
     ) from e
 
-from dockhomotopy import alpha_turning_points, check_writable, write_bytes
+from dockhomotopy import (
+    FreeFloatingManipulator,
+    alpha_turning_points,
+    check_writable,
+    write_bytes,
+)
 
 __all__ = [
     "robot_snapshots",
@@ -106,6 +111,7 @@ class _Motion:
         self.target = np.asarray(target)
         if not np.all(np.isfinite(self.q)):
             raise ValueError(f"{caller}: the extremal could not be integrated (non-finite q)")
+        self.robot = problem.robot
         self.joints = np.asarray(problem.robot.joint_positions(jnp.asarray(self.q), args))
 
     @property
@@ -153,6 +159,12 @@ def _port_outline(xy, psi: float, size: float) -> np.ndarray:
 def _base_caption(motion: _Motion) -> str:
     start, end = motion.base[0], motion.base[-1]
     moved = float(np.linalg.norm(end - start))
+    if isinstance(motion.robot, FreeFloatingManipulator):
+        return (
+            f"The base (squares, dash-dotted path) moves {moved:.3g} m, from "
+            f"({start[0]:.3g}, {start[1]:.3g}) m to ({end[0]:.3g}, {end[1]:.3g}) m: it floats "
+            "freely, and recoils as the arm swings so that the centre of mass stays put."
+        )
     return (
         f"The base (squares, dash-dotted path) moves {moved:.3g} m, from "
         f"({start[0]:.3g}, {start[1]:.3g}) m to ({end[0]:.3g}, {end[1]:.3g}) m: its position "
