@@ -86,7 +86,7 @@ nav:
       - The probability-one experiment: notebooks/02_probability_one.ipynb
       - A sweep over beta: notebooks/03_beta_sweep.ipynb
       - Soft docking (Examples 2 and 3): notebooks/04_soft_docking.ipynb
-      - Orbital and tumbling targets: notebooks/05_orbital_targets.ipynb
+      - Orbital and tumbling targets, a free-floating base: notebooks/05_orbital_targets.ipynb
   - Distributed sweeps: distributed.md
   - API:
       - The homotopy tracker: api/tracker.md

@@ -130,6 +130,21 @@ def test_solve_orbital_example():
     assert code == 0 and text.splitlines()[0].startswith("Orbital target (closed-form CW")
 
 
+def test_solve_free_floating_example():
+    # The free-floating base: Example 1's target, beta in the metadata, 7 unknowns.
+    argv = ["solve", "--example", "free-floating", "--beta", "45", "--anchors", "8", "--json"]
+    code, out, err = run(argv)
+    assert code == 0, err
+    payload = json.loads(out)
+    validate_output(payload, "report")
+    meta = payload["meta"]
+    assert meta["example"] == "free-floating" and meta["beta_deg"] == 45.0
+    assert "omega" not in meta and payload["reached"] == 8
+    best = payload["solutions"][0]
+    assert best["residual"] <= 1e-10 and best["t_f"] == pytest.approx(0.864781, abs=1e-6)
+    assert len(best["q_f"]) == 3
+
+
 def test_solve_writes_a_plot_and_an_animation(solve_json, tmp_path):
     from PIL import Image
 
@@ -152,6 +167,7 @@ def test_solve_writes_a_plot_and_an_animation(solve_json, tmp_path):
         (["solve", "--example", "x"], "invalid choice: x (choose from 1, 2, 3, orbital"),
         (["solve", "--example", "orbital", "--beta", "10"], "--beta applies to --example 1"),
         (["solve", "--example", "1", "--omega", "0.1"], "--omega applies to the orbital"),
+        (["solve", "--example", "free-floating", "--omega", "0.1"], "--omega applies to the"),
         (["solve", "--example", "orbital", "--omega", "inf"], "finite number"),
         (["solve", "--example", "1", "--anchors", "0"], "integer >= 1, got 0"),
         (["solve", "--example", "1", "--anchors", "2.5"], "integer >= 1"),
