@@ -193,7 +193,8 @@ def robot_snapshots(
     notched block) turned to its orientation (the third entry of r_t, when there is one),
     so that the gripper docks by entering the notch; the docking point r_t(t_f) is a star.
     The end-effector's path is dashed, the target's path red, the base's path dash-dotted
-    green. When the base moves, a caption under the axes says how far and why.
+    green; a free-floating base's fixed centre of mass is a black cross. When the base moves,
+    a caption under the axes says how far and why.
 
     **Arguments:**
 
@@ -245,6 +246,9 @@ def robot_snapshots(
         )
     base = motion.base
     ax.plot(base[:, 0], base[:, 1], "-.", color="tab:green", lw=1.2, label="base path")
+    if isinstance(problem.robot, FreeFloatingManipulator):
+        com = np.asarray(problem.robot.centre_of_mass(args))
+        ax.plot(*com, "x", color="k", ms=9, mew=2, label="centre of mass (fixed)", zorder=5)
     ax.plot(motion.r[:, 0], motion.r[:, 1], "--", color="0.3", lw=1.2, label="end-effector path")
     ax.plot(target[:, 0], target[:, 1], "-", color="tab:red", lw=2.0, label="target path r_t(t)")
     oriented = target.shape[1] >= 3

@@ -19,7 +19,8 @@ TF_EXAMPLE1 = 0.976946
 @pytest.fixture(scope="module")
 def floating():
     problem, args = dh.free_floating_example(45.0)
-    report = dh.solve(problem, args, num_anchors=8, key=jax.random.PRNGKey(0), classify=False)
+    # The defaults of the CLI and notebook 05 (8 anchors, key 0): one compiled program for all.
+    report = dh.solve(problem, args, num_anchors=8)
     return problem, args, report
 
 
@@ -71,13 +72,21 @@ def test_example_docks_with_the_centre_of_mass_fixed(floating):
     assert best.t_f == pytest.approx(TF_FLOATING, abs=1e-6)
     assert best.cost == pytest.approx(COST_FLOATING, abs=1e-6)
     assert best.t_f < TF_EXAMPLE1 - 0.1  # the floating base docks sooner, at a higher cost
-    traj = problem.trajectory(jnp.asarray(best.w), args, 201)
-    com = np.asarray(robot.system_centre_of_mass(traj.q, args))
-    assert np.max(np.abs(com - np.asarray(robot.centre_of_mass(args)))) <= 1e-12
-    base = np.asarray(robot.base_position(traj.q, args))
+
+    @jax.jit
+    def along(w):
+        traj = problem.trajectory(w, args, 201)
+        return (
+            robot.system_centre_of_mass(traj.q, args),
+            robot.centre_of_mass(args),
+            robot.base_position(traj.q, args),
+            traj.r[-1] - problem.target(traj.ts[-1], args),
+        )
+
+    com, fixed, base, miss = (np.asarray(x) for x in along(jnp.asarray(best.w)))
+    assert np.max(np.abs(com - fixed)) <= 1e-12
     assert np.linalg.norm(base[-1] - base[0]) > 1.0  # the base did move
-    # The gripper meets the target's pose at t_f.
-    np.testing.assert_allclose(traj.r[-1], problem.target(best.t_f, args), atol=1e-10)
+    assert np.max(np.abs(miss)) <= 1e-10  # the gripper meets the target's pose at t_f
 
 
 @pytest.mark.parametrize(
