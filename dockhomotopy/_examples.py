@@ -275,9 +275,9 @@ def free_floating_args(
     **Returns:**
 
     A dict of float64 arrays: `r0` (3,), `v` (3,) (the target), `link_lengths` (k,),
-    `link_masses` (k,), `base_mass` (), `base_position` (2,) = 0, `C0` (k,) = 0 and, when
-    the masses are the defaults, `link_inertias` (k,) and `base_inertia` ()
-    (`FREE_FLOATING_MASSES`; otherwise uniform rods, and no base inertia).
+    `link_masses` (k,), `base_mass` (), `base_position` (2,) = 0, `C0` (k,) = 0,
+    `link_inertias` (k,) (uniform rods, mᵢLᵢ²/12) and `base_inertia` () (a 3 m cube,
+    1.5 m₀ m²); for the defaults these are `FREE_FLOATING_MASSES`.
 
     Raises a one-line `ValueError` for a length or mass ≤ 0 or not finite, or lengths and
     masses of different counts.
@@ -299,7 +299,7 @@ def free_floating_args(
         raise ValueError(f"free-floating example: base_mass must be a number, got {base_mass!r}")
     beta = jnp.deg2rad(jnp.asarray(beta_deg, dtype=jnp.float64))
     k = lengths.size
-    args = {
+    return {
         "r0": jnp.stack([jnp.zeros_like(beta), jnp.full_like(beta, 10.0), beta], axis=-1),
         "v": jnp.array([10.0, 10.0, 0.0]),
         "link_lengths": jnp.asarray(lengths),
@@ -308,12 +308,8 @@ def free_floating_args(
         "base_position": jnp.zeros(2),
         "C0": jnp.zeros(k),
         "link_inertias": jnp.asarray(masses * lengths**2 / 12),
+        "base_inertia": jnp.asarray(1.5 * base),
     }
-    defaults = FREE_FLOATING_MASSES
-    if float(base) == defaults["base_mass"] and masses.tolist() == list(defaults["link_masses"]):
-        args["base_inertia"] = jnp.asarray(defaults["base_inertia"])
-        args["link_inertias"] = jnp.asarray(defaults["link_inertias"])
-    return args
 
 
 def free_floating_example(

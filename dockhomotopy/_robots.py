@@ -336,7 +336,16 @@ class FreeFloatingManipulator(AbstractRobot):
         return out
 
     def reaction_weights(self, args: PyTree) -> Float[Array, " k"]:
-        """wⱼ = (mⱼ Lⱼ/2 + Lⱼ Σ_{i>j} mᵢ)/M (m): the base moves by −Σⱼ wⱼ Δuⱼ."""
+        """The reaction weights: how far the base moves back per unit of each link's turn.
+
+        **Arguments:**
+
+        - `args`: the robot's parameters.
+
+        **Returns:**
+
+        wⱼ = (mⱼ Lⱼ/2 + Lⱼ Σ_{i>j} mᵢ)/M (m), shape `(k,)`: the base moves by −Σⱼ wⱼ Δuⱼ.
+        """
         p = self.check_args(args)
         lengths, masses = p["link_lengths"], p["link_masses"]
         total = p["base_mass"] + jnp.sum(masses)
@@ -344,12 +353,30 @@ class FreeFloatingManipulator(AbstractRobot):
         return (masses * lengths / 2 + lengths * outboard) / total
 
     def virtual_lengths(self, args: PyTree) -> Float[Array, " k"]:
-        """ℓⱼ = Lⱼ − wⱼ (m): the link lengths of the equivalent arm based at the centre of
-        mass."""
+        """The virtual link lengths.
+
+        **Arguments:**
+
+        - `args`: the robot's parameters.
+
+        **Returns:**
+
+        ℓⱼ = Lⱼ − wⱼ (m), shape `(k,)`: the links of the fixed-base arm at the centre of mass
+        that moves the end effector as this one does.
+        """
         return self.check_args(args)["link_lengths"] - self.reaction_weights(args)
 
     def centre_of_mass(self, args: PyTree) -> Float[Array, " 2"]:
-        """c (m), the system's centre of mass, fixed: b(C₀) + Σⱼ wⱼ uⱼ(C₀)."""
+        """The system's centre of mass, fixed by the start.
+
+        **Arguments:**
+
+        - `args`: the robot's parameters.
+
+        **Returns:**
+
+        c = b(C₀) + Σⱼ wⱼ uⱼ(C₀) (m), shape `(2,)`.
+        """
         p = self.check_args(args)
         cos, sin = _cos_sin(p["C0"])
         weights = self.reaction_weights(args)
@@ -382,7 +409,17 @@ class FreeFloatingManipulator(AbstractRobot):
         return jnp.stack([-lengths * sin, lengths * cos, last])
 
     def base_position(self, q: Float[Array, "*batch k"], args: PyTree) -> Float[Array, "*batch 2"]:
-        """The base's position b(q) = c − Σⱼ wⱼ uⱼ (m), for one configuration or a batch."""
+        """The base's position, the reaction to the link angles.
+
+        **Arguments:**
+
+        - `q`: one configuration or a batch of them.
+        - `args`: the robot's parameters.
+
+        **Returns:**
+
+        b(q) = c − Σⱼ wⱼ uⱼ (m), shape `(*batch, 2)`.
+        """
         weights = self.reaction_weights(args)
         steps = weights[:, None] * jnp.stack([jnp.cos(q), jnp.sin(q)], axis=-1)
         return self.centre_of_mass(args) - jnp.sum(steps, axis=-2)
@@ -409,7 +446,17 @@ class FreeFloatingManipulator(AbstractRobot):
     def body_centres(
         self, q: Float[Array, "*batch k"], args: PyTree
     ) -> Float[Array, "*batch k+1 2"]:
-        """The centres of mass of the base and of each link (m), from the joints."""
+        """The bodies' centres of mass, from the joints.
+
+        **Arguments:**
+
+        - `q`: one configuration or a batch of them.
+        - `args`: the robot's parameters.
+
+        **Returns:**
+
+        The base's position, then the middle of each link (m), shape `(*batch, k + 1, 2)`.
+        """
         joints = self.joint_positions(q, args)
         return jnp.concatenate(
             [joints[..., :1, :], 0.5 * (joints[..., :-1, :] + joints[..., 1:, :])], axis=-2
@@ -418,8 +465,18 @@ class FreeFloatingManipulator(AbstractRobot):
     def system_centre_of_mass(
         self, q: Float[Array, "*batch k"], args: PyTree
     ) -> Float[Array, "*batch 2"]:
-        """Σᵢ mᵢ pᵢ / M summed over the bodies at q (m): a check of the model, which should
-        equal `centre_of_mass(args)` at every q."""
+        """The centre of mass summed over the bodies, a check of the model.
+
+        **Arguments:**
+
+        - `q`: one configuration or a batch of them.
+        - `args`: the robot's parameters.
+
+        **Returns:**
+
+        Σᵢ mᵢ pᵢ / M over the base and the links at q (m), shape `(*batch, 2)`; it equals
+        `centre_of_mass(args)` at every q (to rounding).
+        """
         p = self.check_args(args)
         masses = jnp.concatenate([p["base_mass"][None], p["link_masses"]])
         centres = self.body_centres(q, args)
