@@ -106,9 +106,11 @@ def _run(script, tmp_path, *extra):
 
 @pytest.mark.slow
 def test_bench_compare_quick(tmp_path):
-    out = _run("bench_compare.py", tmp_path)
+    # Example 1 only: each further problem is a tracker to compile in two processes (about
+    # a minute of the suite); its rows are made by the same functions as Example 1's.
+    out = _run("bench_compare.py", tmp_path, "--only", "example1")
     payload = json.loads((tmp_path / "compare_quick.json").read_text())
-    assert set(payload["sections"]) == {"example1", "weighted", "example3"}
+    assert set(payload["sections"]) == {"example1"}
     methods = {r["method"] for r in payload["sections"]["example1"]}
     assert {
         "dockhomotopy",

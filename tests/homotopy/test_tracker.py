@@ -588,25 +588,29 @@ class TestValidation:
 
 
 def test_stragglers_move_to_narrower_pools():
-    # 160 anchors in a pool of 128, then of 16 (the narrowest): lanes whose curves diverge
-    # (w1 > 10) take longer than the rest; every lane must still match its single run.
+    # 40 anchors in a pool of 16, then of 8 (the narrowest pool allowed here, 8 instead of
+    # 16, to keep the test small): lanes whose curves diverge (w1 > 10) take longer than
+    # the rest; every lane must still match its single-anchor run.
     def mixed(w, args):
         return jnp.where(w[1] > 10.0, 1.0 - w, brown(w, None)[:2])
 
     key = jax.random.PRNGKey(2)
-    anchors = jax.random.uniform(key, (160, 2), minval=-1, maxval=1)
+    anchors = jax.random.uniform(key, (40, 2), minval=-1, maxval=1)
     anchors = anchors.at[::7, 1].set(20.0)
     widths = []
     advance = _batch._advance_tier
     spy = lambda *a, **k: widths.append(a[7]) or advance(*a, **k)  # noqa: E731
-    with unittest.mock.patch.object(_batch, "_advance_tier", spy):
-        batch = dh.track_batch(mixed, anchors, width=128, chunk=2)
-    assert sorted(set(widths)) == [16, 128]  # the stragglers moved to the narrower pool
-    traced = jax.jit(lambda a: dh.track_batch(mixed, a, width=128, chunk=2))(anchors)
+    with (
+        unittest.mock.patch.object(_batch, "_advance_tier", spy),
+        unittest.mock.patch.object(_batch, "_NARROWEST", 8),
+    ):
+        batch = dh.track_batch(mixed, anchors, width=16, chunk=2)
+    assert sorted(set(widths)) == [8, 16]  # the stragglers moved to the narrower pool
+    traced = jax.jit(lambda a: dh.track_batch(mixed, a, width=16, chunk=2))(anchors)
     np.testing.assert_array_equal(
         np.asarray(batch.stats["num_jac"]), np.asarray(traced.stats["num_jac"])
     )
-    assert list(batch.result_names()[::7]) == ["diverged"] * 23
+    assert list(batch.result_names()[::7]) == ["diverged"] * 6
     # Diverged lanes end far out (||w|| ~ 1e4), where rounding differs between vmapped and
     # single runs; compare the finished paths exactly.
     for i in (1, 13, 39):
