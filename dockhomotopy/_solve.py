@@ -436,19 +436,24 @@ def _box_record(problem, plan, anchor_box) -> dict | None:
     return anchor_box_record(low, high, "unknowns")
 
 
-def anchors_meta(problem, args, **solve_kwargs) -> dict:
-    """The metadata entries of the anchors `solve_anchors(problem, args, ...,
-    **solve_kwargs)` draws, for `solve(..., meta=...)` when they are given explicitly:
-    `anchor_box` (`{"low", "high", "units"}`, units "scaled" or "unknowns", or
-    `{"function"}` for a drawing function), `homotopy` and `scaled`."""
-    problem = as_problem(problem)
-    plan = _plan(
+def _plan_of(problem, args, solve_kwargs: dict):
+    # The plan `solve(problem, args, **solve_kwargs)` makes.
+    return _plan(
         problem,
         args,
         solve_kwargs.get("homotopy", "auto"),
         solve_kwargs.get("scaling", "auto"),
         solve_kwargs.get("bounds"),
     )
+
+
+def anchors_meta(problem, args, **solve_kwargs) -> dict:
+    """The metadata entries of the anchors `solve_anchors(problem, args, ...,
+    **solve_kwargs)` draws, for `solve(..., meta=...)` when they are given explicitly:
+    `anchor_box` (`{"low", "high", "units"}`, units "scaled" or "unknowns", or
+    `{"function"}` for a drawing function), `homotopy` and `scaled`."""
+    problem = as_problem(problem)
+    plan = _plan_of(problem, args, solve_kwargs)
     return {
         "anchor_box": _box_record(problem, plan, solve_kwargs.get("anchor_box")),
         "homotopy": plan.name,
@@ -460,13 +465,7 @@ def solve_anchors(problem, args, num_anchors: int, key, **solve_kwargs) -> jax.A
     """The anchors `solve(problem, args, num_anchors=..., key=key, **solve_kwargs)` draws,
     in the unknowns' own (unscaled) units: `Float[Array, "N num_unknowns"]`."""
     problem = as_problem(problem)
-    plan = _plan(
-        problem,
-        args,
-        solve_kwargs.get("homotopy", "auto"),
-        solve_kwargs.get("scaling", "auto"),
-        solve_kwargs.get("bounds"),
-    )
+    plan = _plan_of(problem, args, solve_kwargs)
     anchors = _draw(problem, plan, num_anchors, key, solve_kwargs.get("anchor_box"))
     return plan.from_scaled(anchors)
 
