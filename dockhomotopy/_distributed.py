@@ -8,14 +8,13 @@ worker keeps the unpickled program by its digest, so the same objects reach the 
 compiled functions unit after unit and nothing is traced or compiled twice in one worker
 (where a persistent compile cache is on, a fresh worker loads from it instead).
 
-Every vectorised program of the tracker runs a multiple of 8 lanes (`_homotopy/_lanes.py`),
-so the units, concatenated, are the local batch lane for lane, bitwise for batches of up to
-128 anchors (units of 16 lanes at least: see `_MIN_LANES`). Beyond that they agree to
-rounding only: the programs that start every path and land it run on all of a batch's lanes
-at once, and XLA's CPU backend compiles a large lane count to other code than a small one
-(measured on Example 1, one core: `start` on 1024 anchors differs in the last bits from the
-same anchors in parts of 512, 256 or 128). The verification runs here on the whole batch, as
-locally.
+Every vectorised program of the tracker runs a multiple of 8 lanes, and a batch of more
+than `BLOCK` (64) anchors is started, landed and verified `BLOCK` lanes at a time in pools
+of at most 64 (`_homotopy/_lanes.py`): so the units, concatenated, are the local batch lane
+for lane, bitwise. A batch of more than 64 anchors goes out in units of a multiple of 64
+anchors, each tracked on 64 lanes at least (the last filled up with copies of its last
+anchor); a smaller batch in units of 16 lanes at least (see `_MIN_LANES`). The verification
+runs here on the whole batch, as locally.
 
 A unit whose worker died is sent again (at most `RETRIES` times): its future fails with
 `BrokenExecutor` (a process pool) or it is rescheduled by the scheduler itself (Dask). Each
@@ -40,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._homotopy._lanes import LANES, padded
+from ._homotopy._lanes import BLOCK, LANES, padded
 
 UNIT_SIZE = 2048
 """Anchors per unit (one task) of `solve` and `sweep` on an executor."""
@@ -389,8 +388,15 @@ def track_jobs(
         for job, (name, args, anchors) in enumerate(jobs):
             anchors = np.asarray(anchors)
             args = jax.tree_util.tree_map(np.asarray, args)
-            starts = range(0, anchors.shape[0], stride)
-            lanes = min(padded(anchors.shape[0]), _MIN_LANES)
+            num = anchors.shape[0]
+            if num > BLOCK:
+                # Locally such a batch runs in pools and blocks of BLOCK lanes: so does each
+                # unit (a multiple of BLOCK anchors, the last one filled up to BLOCK).
+                starts = range(0, num, -(-stride // BLOCK) * BLOCK)
+                lanes = BLOCK
+            else:
+                starts = range(0, num, stride)
+                lanes = min(padded(num), _MIN_LANES)
             expected[job], names[job], parts[job] = len(starts), name, {}
             for s in starts:
                 yield _Unit(
@@ -400,7 +406,7 @@ def track_jobs(
                     host,
                     (job, s),
                     args,
-                    anchors[s : s + stride],
+                    anchors[s : s + starts.step],
                     lanes,
                 )
 

@@ -20,6 +20,7 @@ from ._files import json_text
 from ._homotopy._batch import track_batch
 from ._homotopy._deprecated import warn_once
 from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
+from ._homotopy._lanes import on_blocks
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
@@ -169,7 +170,8 @@ def _verify(problem: AbstractProblem, ws, args) -> tuple[jax.Array, _Verdict]:
             problem.admissible(w, args),
         )
 
-    verdict = jax.vmap(one)(ws)
+    # In the tracker's blocks of lanes: a root's numbers do not depend on its batch.
+    verdict = on_blocks(one, ws)
     return jnp.linalg.norm(verdict.residual, axis=1), verdict
 
 

@@ -32,7 +32,7 @@ from . import _iterate
 from ._fresh import FreshMap
 from ._implicit import stop_gradient_arrays
 from ._iterate import AbstractTracker
-from ._lanes import LANES, pad_lanes, padded
+from ._lanes import LANES, on_blocks, pad_lanes, padded
 from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
 from ._memory import check_fits, default_max_lanes
@@ -51,7 +51,7 @@ def _put(tree, idx, sub):
 
 def start(solver: AbstractTracker, homotopy: AbstractHomotopy, anchors: Array, args: Any):
     """The initial state of every lane."""
-    return jax.vmap(lambda a: _iterate.start(solver, homotopy, a, args))(anchors)
+    return on_blocks(lambda a: _iterate.start(solver, homotopy, a, args), anchors)
 
 
 def stopped(solver: AbstractTracker, homotopy, anchors, args, states):
@@ -168,8 +168,11 @@ def finish(solver, homotopy, anchors, args, states) -> TrackResult:
     """The end game and results of every lane, with IFT derivatives."""
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
     landings = _land(solver, hom, anchors, args_nd, states)
-    return jax.vmap(lambda a, st, ld: _iterate.finish(solver, homotopy, a, args, st, ld))(
-        anchors, states, landings
+    return on_blocks(
+        lambda a, st, ld: _iterate.finish(solver, homotopy, a, args, st, ld),
+        anchors,
+        states,
+        landings,
     )
 
 

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._implicit import nan_tangent_unless, stop_gradient_arrays
-from ._lanes import on_lanes
+from ._lanes import on_blocks, on_lanes
 from ._maps import AbstractHomotopy
 from ._results import RESULTS, TrackResult
 
@@ -155,10 +155,10 @@ class FreshMap:
 
             w = jax.lax.stop_gradient(result.value)
             batched = w.ndim == 2
-            # On lanes as the tracker's own programs (`LANES`): the residual, and so the
-            # verdict, of an anchor does not depend on the batch it is in.
+            # In lanes and blocks as the tracker's own programs (`LANES`, `BLOCK`): the
+            # residual, and so the verdict, of an anchor does not depend on its batch.
             if batched:
-                residual = on_lanes(norm, w, anchors)
+                residual = on_blocks(norm, w, anchors)
             else:
                 residual = on_lanes(norm, w[None], anchors[None])[0]
             succeeded = result.result == RESULTS.successful

@@ -37,3 +37,28 @@ def on_lanes(fn, *xs):
     num = jax.tree_util.tree_leaves(xs)[0].shape[0]
     out = jax.vmap(fn)(*pad_lanes(xs, num))
     return jax.tree_util.tree_map(lambda x: x[:num], out)
+
+
+# The lanes of a whole batch (its start, its end game, its results) are computed this many
+# at a time, whatever the batch's size: XLA's CPU backend also compiles a large lane count
+# to other code than a small one (on Example 1, starting 1024 paths at once rounded
+# differently from starting them 512 or 128 at a time).
+BLOCK = 8 * LANES
+
+
+def on_blocks(fn, *xs):
+    """`jax.vmap(fn)(*xs)`, computed `BLOCK` lanes at a time in a loop (the last block
+    filled with copies of the last lane), so that each lane's result does not depend on
+    how many lanes there are. Fewer than `BLOCK` lanes run as one program of their own
+    count (a multiple of `LANES`, see `on_lanes`)."""
+    num = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    if num <= BLOCK:
+        return on_lanes(fn, *xs)
+    blocks = -(-num // BLOCK)
+    extra = blocks * BLOCK - num
+    full = jax.tree_util.tree_map(
+        lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), xs
+    )
+    shaped = jax.tree_util.tree_map(lambda x: x.reshape(blocks, BLOCK, *x.shape[1:]), full)
+    out = jax.lax.map(lambda b: jax.vmap(fn)(*b), shaped)
+    return jax.tree_util.tree_map(lambda x: x.reshape(blocks * BLOCK, *x.shape[2:])[:num], out)
