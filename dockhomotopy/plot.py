@@ -35,7 +35,12 @@ except ImportError as e:
         "pip install 'dockhomotopy[plot]'"
     ) from e
 
-from dockhomotopy import alpha_turning_points, check_writable, write_bytes
+from dockhomotopy import (
+    FreeFloatingManipulator,
+    alpha_turning_points,
+    check_writable,
+    write_bytes,
+)
 
 __all__ = [
     "robot_snapshots",
@@ -106,6 +111,7 @@ class _Motion:
         self.target = np.asarray(target)
         if not np.all(np.isfinite(self.q)):
             raise ValueError(f"{caller}: the extremal could not be integrated (non-finite q)")
+        self.robot = problem.robot
         self.joints = np.asarray(problem.robot.joint_positions(jnp.asarray(self.q), args))
 
     @property
@@ -153,6 +159,12 @@ def _port_outline(xy, psi: float, size: float) -> np.ndarray:
 def _base_caption(motion: _Motion) -> str:
     start, end = motion.base[0], motion.base[-1]
     moved = float(np.linalg.norm(end - start))
+    if isinstance(motion.robot, FreeFloatingManipulator):
+        return (
+            f"The base (squares, dash-dotted path) moves {moved:.3g} m, from "
+            f"({start[0]:.3g}, {start[1]:.3g}) m to ({end[0]:.3g}, {end[1]:.3g}) m: it floats "
+            "freely, and recoils as the arm swings so that the centre of mass stays put."
+        )
     return (
         f"The base (squares, dash-dotted path) moves {moved:.3g} m, from "
         f"({start[0]:.3g}, {start[1]:.3g}) m to ({end[0]:.3g}, {end[1]:.3g}) m: its position "
@@ -181,7 +193,8 @@ def robot_snapshots(
     notched block) turned to its orientation (the third entry of r_t, when there is one),
     so that the gripper docks by entering the notch; the docking point r_t(t_f) is a star.
     The end-effector's path is dashed, the target's path red, the base's path dash-dotted
-    green. When the base moves, a caption under the axes says how far and why.
+    green; a free-floating base's fixed centre of mass is a black cross. When the base moves,
+    a caption under the axes says how far and why.
 
     **Arguments:**
 
@@ -233,6 +246,9 @@ def robot_snapshots(
         )
     base = motion.base
     ax.plot(base[:, 0], base[:, 1], "-.", color="tab:green", lw=1.2, label="base path")
+    if isinstance(problem.robot, FreeFloatingManipulator):
+        com = np.asarray(problem.robot.centre_of_mass(args))
+        ax.plot(*com, "x", color="k", ms=9, mew=2, label="centre of mass (fixed)", zorder=5)
     ax.plot(motion.r[:, 0], motion.r[:, 1], "--", color="0.3", lw=1.2, label="end-effector path")
     ax.plot(target[:, 0], target[:, 1], "-", color="tab:red", lw=2.0, label="target path r_t(t)")
     oriented = target.shape[1] >= 3
