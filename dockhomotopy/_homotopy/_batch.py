@@ -168,11 +168,10 @@ def finish(solver, homotopy, anchors, args, states) -> TrackResult:
     """The end game and results of every lane, with IFT derivatives."""
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
     landings = _land(solver, hom, anchors, args_nd, states)
-    return on_blocks(
-        lambda a, st, ld: _iterate.finish(solver, homotopy, a, args, st, ld),
-        anchors,
-        states,
-        landings,
+    # All lanes in one vmap, not in blocks: this is differentiated (by the implicit
+    # function theorem), and it only gathers what the blocked end game computed.
+    return jax.vmap(lambda a, st, ld: _iterate.finish(solver, homotopy, a, args, st, ld))(
+        anchors, states, landings
     )
 
 

@@ -49,16 +49,28 @@ BLOCK = 8 * LANES
 def on_blocks(fn, *xs):
     """`jax.vmap(fn)(*xs)`, computed `BLOCK` lanes at a time in a loop (the last block
     filled with copies of the last lane), so that each lane's result does not depend on
-    how many lanes there are. Fewer than `BLOCK` lanes run as one program of their own
-    count (a multiple of `LANES`, see `on_lanes`)."""
+    how many lanes there are. The loop's trip count is hidden from the compiler, so that
+    it never unrolls a short loop into other code."""
     num = jax.tree_util.tree_leaves(xs)[0].shape[0]
-    if num <= BLOCK:
-        return on_lanes(fn, *xs)
     blocks = -(-num // BLOCK)
     extra = blocks * BLOCK - num
     full = jax.tree_util.tree_map(
-        lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), xs
+        lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]) if extra else x, xs
     )
-    shaped = jax.tree_util.tree_map(lambda x: x.reshape(blocks, BLOCK, *x.shape[1:]), full)
-    out = jax.lax.map(lambda b: jax.vmap(fn)(*b), shaped)
-    return jax.tree_util.tree_map(lambda x: x.reshape(blocks * BLOCK, *x.shape[2:])[:num], out)
+    block = jax.tree_util.tree_map(lambda x: x[:BLOCK], full)
+    shape = jax.eval_shape(lambda b: jax.vmap(fn)(*b), block)
+    out = jax.tree_util.tree_map(
+        lambda s: jnp.zeros((blocks * BLOCK, *s.shape[1:]), s.dtype), shape
+    )
+
+    def body(i, out):
+        start = i * BLOCK
+        b = jax.tree_util.tree_map(lambda x: jax.lax.dynamic_slice_in_dim(x, start, BLOCK), full)
+        res = jax.vmap(fn)(*b)
+        return jax.tree_util.tree_map(
+            lambda o, r: jax.lax.dynamic_update_slice_in_dim(o, r, start, 0), out, res
+        )
+
+    trips = jax.lax.optimization_barrier(jnp.asarray(blocks, jnp.int32))
+    out = jax.lax.fori_loop(0, trips, body, out)
+    return jax.tree_util.tree_map(lambda x: x[:num], out)

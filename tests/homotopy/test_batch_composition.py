@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import dockhomotopy as dh
+from tests.helpers import brown
 
 # Two Example 1 anchors whose curves turn back through alpha = 0 within 4 steps (`lost`
 # with the default options): the only paths that did not succeed among the 786,432 of
@@ -60,3 +61,20 @@ def test_example1_codes_and_roots_do_not_depend_on_the_batch():
     _same_lanes(dh.track_batch(F, anchors[:3], args), np.arange(3), reference)
     for i in (0, 3):
         _same_alone(F, anchors[i], args, reference, i)
+
+
+def test_a_batch_of_1024_is_its_parts_of_256_bitwise():
+    # Before the start and the end game ran in blocks of 64 lanes, XLA compiled the start
+    # of 1024 lanes to other code than that of 256: 266 of these 1024 roots differed in
+    # their last bits from the same anchors tracked 256 at a time.
+    anchors = jax.random.uniform(jax.random.PRNGKey(9), (1024, 5), minval=-1, maxval=1)
+    whole = dh.track_batch(brown, anchors)
+    parts = [dh.track_batch(brown, anchors[i : i + 256]) for i in range(0, 1024, 256)]
+    for field in ("value", "residual"):
+        joined = np.concatenate([np.asarray(getattr(p, field)) for p in parts])
+        np.testing.assert_array_equal(joined, np.asarray(getattr(whole, field)), err_msg=field)
+    names = [n for p in parts for n in p.result_names()]
+    assert names == list(whole.result_names())
+    for key in ("num_jac", "num_steps", "arclength"):
+        joined = np.concatenate([np.asarray(p.stats[key]) for p in parts])
+        np.testing.assert_array_equal(joined, np.asarray(whole.stats[key]), err_msg=key)
