@@ -2,6 +2,7 @@
 local result lane for lane, survive a worker that dies, and count every unit once."""
 
 import concurrent.futures as cf
+import functools
 import json
 import os
 import subprocess
@@ -198,6 +199,33 @@ def test_a_lost_unit_is_sent_again_and_counted_once(local, pool, dask_client):
     for summary in table.summaries:
         assert summary["anchors"] == ANCHORS
         assert sum(summary["results"].values()) == ANCHORS
+
+
+class RunsHere(cf.Executor):
+    """Runs each task in this process, and records each unit's first anchor and lanes."""
+
+    def __init__(self):
+        self.units = []
+
+    def submit(self, fn, /, *args, **kwargs):
+        self.units.append((args[0].key[1], args[0].anchors.shape[0], args[0].lanes))
+        future = cf.Future()
+        future.set_result(fn(*args, **kwargs))
+        return future
+
+
+def test_a_value_of_more_than_64_anchors_goes_out_in_blocks_of_64():
+    # Locally such a batch is started, landed and verified 64 lanes at a time: its units
+    # are multiples of 64 anchors, each tracked on 64 lanes at least, so that they are the
+    # local batch lane for lane (asked for units of 16).
+    executor = RunsHere()
+    sweep = functools.partial(
+        dh.sweep, PolarPoint(), polar_args, [1.0], parameter="c", num_anchors=72, width=WIDTH
+    )
+    table = sweep(progress=False, classify=False, executor=executor, unit_size=16)
+    assert executor.units == [(0, 64, 64), (64, 8, 64)]
+    local = sweep(progress=False, classify=False)
+    assert_same_sweep(table, local)
 
 
 def test_bad_executors_are_one_line_errors_before_any_work(tmp_path, monkeypatch):
