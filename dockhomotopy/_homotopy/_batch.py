@@ -32,7 +32,7 @@ from . import _iterate
 from ._fresh import FreshMap
 from ._implicit import stop_gradient_arrays
 from ._iterate import AbstractTracker
-from ._lanes import LANES, on_blocks, pad_lanes, padded
+from ._lanes import BLOCK, on_blocks, pad_lanes, padded
 from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
 from ._memory import check_fits, default_max_lanes
@@ -128,16 +128,13 @@ def new_pool(width: int):
     return slots, jnp.asarray(width, slots.dtype)
 
 
-# The end game runs this many lanes at a time (a multiple of `LANES`), whatever the batch.
-_LAND_WIDTH = 8 * LANES
-
-
 def _land(solver, hom, anchors, args, states):
-    # Every lane's end game, `_LAND_WIDTH` lanes at a time, through one call of
-    # `land_round` (so it is compiled once): first tries, then the second try of each
-    # lane whose first did not land. The failed lanes (usually few or none) are gathered,
-    # so a second try costs its own lanes only. A block short of lanes repeats the first
-    # one still to do: it is landed and written back more than once, identically.
+    # Every lane's end game, `BLOCK` lanes at a time (as the start and the verification),
+    # through one call of `land_round` (so it is compiled once): first tries, then the
+    # second try of each lane whose first did not land. The failed lanes (usually few or
+    # none) are gathered, so a second try costs its own lanes only. A block short of lanes
+    # repeats the first one still to do: it is landed and written back more than once,
+    # identically.
     shape = jax.eval_shape(
         lambda a, st: solver.land(hom, a, args, st), anchors[0], _take(states, 0)
     )
@@ -151,7 +148,7 @@ def _land(solver, hom, anchors, args, states):
     def body(carry):
         landings, stage = carry
         todo = stage < 2
-        lanes = jnp.nonzero(todo, size=_LAND_WIDTH, fill_value=jnp.argmax(todo))[0]
+        lanes = jnp.nonzero(todo, size=BLOCK, fill_value=jnp.argmax(todo))[0]
         sub = _take(states, lanes)
         again = stage[lanes] == 1
         new = jax.vmap(lambda a, st, ld, ag: solver.land_round(hom, a, args, st, ld, ag))(
