@@ -69,6 +69,8 @@ def pytest_collection_modifyitems(config, items):
     # go to one worker, so that the fixture runs once; and the slow tests are handed out
     # first, so that no long test starts last and keeps one worker busy alone at the end.
     for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue  # a group of its own choosing (it must hold its module fixtures' users)
         for name in _module_fixtures(item):
             item.add_marker(pytest.mark.xdist_group(f"{item.nodeid.split('::')[0]}::{name}"))
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -16,7 +16,7 @@ import pytest
 import dockhomotopy as dh
 from dockhomotopy import _paper, cli
 
-from .helpers import validate_output
+from .helpers import EXAMPLE3_PROGRAMS, validate_output
 
 MIN_PNG_BYTES = 5_000
 # Example 1's lowest-cost final times in the paper's model (every anchor reaches them).
@@ -414,12 +414,15 @@ REPRODUCE_FILES = [c.filename for c in _paper.CASES] + [_paper.ZERO_CURVE_FILENA
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    code, stdout, err = run(["reproduce", "--quick", "--out", str(out)])
+    # 8 anchors per case: the programs of Example 3 and 2 are then those of notebook 04
+    # and tests/test_problem2.py (one xdist group: compiled once).
+    code, stdout, err = run(["reproduce", "--quick", "--anchors", "8", "--out", str(out)])
     assert code == 0, err
     return out, stdout, err
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(EXAMPLE3_PROGRAMS)
 def test_reproduce_writes_every_file(reproduced):
     out, _, err = reproduced
     assert err.count("tracking paths: compiling …") == len(_paper.CASES)  # a bar per case
@@ -430,6 +433,7 @@ def test_reproduce_writes_every_file(reproduced):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(EXAMPLE3_PROGRAMS)
 def test_reproduce_results_json(reproduced):
     out, _, _ = reproduced
     payload = json.loads((out / "results.json").read_text())
@@ -473,6 +477,7 @@ def test_reproduce_results_json(reproduced):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(EXAMPLE3_PROGRAMS)
 def test_reproduce_prints_the_report(reproduced):
     # The command prints the report's table and notes, and results.md holds the same: the
     # numbers in the text are those of results.json.

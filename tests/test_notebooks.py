@@ -8,6 +8,8 @@ import nbclient
 import nbformat  # in the test extra: a missing one is an error, not a skip
 import pytest
 
+from .helpers import EXAMPLE3_PROGRAMS
+
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
 # Small settings: every notebook reads these, so the suite runs them in seconds per cell.
@@ -50,8 +52,15 @@ def test_stored_without_outputs(path):
             assert cell.execution_count is None, f"{path.name}: cell {i} has an execution count"
 
 
+def _runs(path):
+    # Notebook 04 tracks Example 3 as `reproduce --quick --anchors 8` does: in that group.
+    if path.name == "04_soft_docking.ipynb":
+        return pytest.param(path, marks=pytest.mark.xdist_group(EXAMPLE3_PROGRAMS))
+    return path
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [_runs(p) for p in NOTEBOOKS], ids=lambda p: p.stem)
 def test_notebook_runs(path, monkeypatch):
     for key, value in SMALL.items():
         monkeypatch.setenv(key, value)

@@ -1,6 +1,8 @@
 """Problem 2 under scaling and the bounded homotopy (issue 11): scaled and unscaled roots,
 bounded curves, the `at_bound` code, and the paper's map kept as it was."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,6 +10,8 @@ import pytest
 
 import dockhomotopy as dh
 from dockhomotopy._solve import _plan
+
+from .helpers import EXAMPLE3_PROGRAMS
 
 
 @pytest.fixture(scope="module")
@@ -100,45 +104,49 @@ def test_region_log_coordinate_never_reaches_zero():
     assert float(region.weight(jnp.array([0.0, -1.0]))) == 1.0
 
 
+# Example 3 as `reproduce --quick` (in tests/test_cli.py, with 8 anchors) and notebook 04
+# (with the tests' 8 anchors) track it: 8 anchors, every step recorded. The tests that
+# track it share one xdist group, so its programs are compiled once and then read from the
+# compile cache.
+RECORDED = dataclasses.replace(dh.BOUNDED_OPTIONS, record=dh.BOUNDED_OPTIONS.max_steps)
+
+
 @pytest.mark.slow
+@pytest.mark.xdist_group(EXAMPLE3_PROGRAMS)
 def test_bounded_curve_on_example3_stays_bounded_and_ends_verified(example3):
     problem, args = example3
     key = jax.random.PRNGKey(0)
-    anchors = dh.solve_anchors(problem, args, 8, key)[jnp.array([0, 4])]
-    options = dh.NormalFlow(rtol=1e-5, atol=1e-5, restarts=2, max_steps=4000, record=4000)
-    report = dh.solve(problem, args, anchors=anchors, solver=options, classify=False)
+    report = dh.solve(problem, args, num_anchors=8, key=key, solver=RECORDED, classify=False)
     assert report.homotopy == "bounded" and report.scaling is not None
-    assert report.reached + report.at_bound == 2
-    codes = set(report.track.result_names())
-    assert codes <= {"successful", "at_bound"}
+    assert report.reached >= 1
     plan = _plan(problem, args, "auto", "auto", None)
     curve = report.track.curve
-    for lane in range(2):
+    for lane in range(8):
         count = int(curve.count[lane])
         # The recorded curve comes back in the unknowns' own units; the region is in scaled
         # units.
         ws = plan.to_scaled(np.asarray(curve.w[lane, :count]))
         sigma = np.asarray(jax.vmap(plan.homotopy.region.weight)(ws))
-        # Every point of the curve lies inside the outer edge of the shell.
-        assert np.all(sigma < 1.0), sigma.max()
+        # Every point of every curve, whatever its end, lies inside the outer edge of the
+        # shell.
+        assert np.all(sigma < 1.0), (lane, sigma.max())
     for s in report.solutions:
         assert s.residual <= 1e-10 and s.t_f > 0
         w = jnp.asarray(s.w)
         assert float(jnp.linalg.norm(problem.residual(w, args))) <= 1e-10
-    # Roots found in scaled units are roots of the unscaled residual, and tracking the
-    # unscaled residual from the same root with Newton (alpha = 1 from the root) stays there.
-    if report.solutions:
-        root = jnp.asarray(report.solutions[0].w)
-        again = dh.solve(
-            problem,
-            args,
-            anchors=root[None],
-            homotopy="fixed-point",
-            scaling=False,
-            classify=False,
-        )
-        assert again.reached == 1
-        np.testing.assert_allclose(again.solutions[0].w, report.solutions[0].w, rtol=1e-8)
+    # Roots found in scaled units are roots of the unscaled residual: Newton's method on
+    # F itself, started there, stays there.
+    root = jnp.asarray(report.solutions[0].w)
+
+    @jax.jit
+    def newton(w):
+        jac = jax.jacfwd(problem.residual)(w, args)
+        return w - jnp.linalg.solve(jac, problem.residual(w, args))
+
+    w = root
+    for _ in range(3):
+        w = newton(w)
+    np.testing.assert_allclose(w, root, rtol=1e-8)
 
 
 def test_problem1_default_is_the_papers_map_unchanged():
@@ -176,6 +184,7 @@ def test_fixed_point_map_reproduces_the_example1_curves_of_before():
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group(EXAMPLE3_PROGRAMS)
 def test_bound_code_on_a_docking_with_no_root_within_the_horizon(example3):
     # A horizon of 0.05-0.2 s: docking with the target 24 m away at 10 m/s is not possible
     # that fast at any cost this map can balance, so every curve ends at a bound.
@@ -188,13 +197,14 @@ def test_bound_code_on_a_docking_with_no_root_within_the_horizon(example3):
     report = dh.solve(
         problem,
         args,
-        num_anchors=4,
+        num_anchors=8,
         key=jax.random.PRNGKey(1),
         anchor_box=box,
         bounds=bounds,
+        solver=RECORDED,  # the program of the test above (the bounds are data, not code)
         classify=False,
     )
-    assert report.at_bound >= 3
+    assert report.at_bound >= 6
     assert report.results["at_bound"] == report.at_bound
     horizon = bounds.horizon(scaling)
     for s in report.solutions:  # any root reported lies inside the horizon

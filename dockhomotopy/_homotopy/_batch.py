@@ -135,9 +135,7 @@ def _land(solver, hom, anchors, args, states):
     # none) are gathered, so a second try costs its own lanes only. A block short of lanes
     # repeats the first one still to do: it is landed and written back more than once,
     # identically.
-    shape = jax.eval_shape(
-        lambda a, st: solver.land(hom, a, args, st), anchors[0], _take(states, 0)
-    )
+    shape = solver.landing_shape(hom, anchors[0], args, _take(states, 0))
     if shape is None:
         return None
     num = anchors.shape[0]

@@ -38,6 +38,15 @@ class Landing(eqx.Module):
     last_chord: Float[Array, ""]
     num_jac: Int[Array, ""]
 
+    @classmethod
+    def shape_of(cls, a: Float[Array, " n"]) -> Landing:
+        """The shapes and dtypes (`jax.ShapeDtypeStruct`s) of the landing of a path from
+        an anchor like `a`, as `land_on_one` returns it."""
+        real = jax.ShapeDtypeStruct((), a.dtype)
+        flag = jax.ShapeDtypeStruct((), jnp.bool_)
+        count = jax.ShapeDtypeStruct((), jnp.int32)
+        return cls(jax.ShapeDtypeStruct(a.shape, a.dtype), flag, flag, real, real, count)
+
 
 def _alpha_one_with_tangent(p0: CurvePoint, p1: CurvePoint):
     # alpha - 1 changes sign over the bracket, but the cubic need not be monotone there (the

@@ -101,6 +101,12 @@ class AbstractTracker(eqx.Module, Generic[_State]):
         del homotopy, a, args, state
         return None
 
+    def landing_shape(self, homotopy, a, args, state: _State) -> Any:
+        """The shapes and dtypes of what `land` returns (`jax.ShapeDtypeStruct`s; None:
+        no end game). This default traces `land` for them; a tracker that knows them
+        overrides it, to spare that trace."""
+        return jax.eval_shape(lambda: self.land(homotopy, a, args, state))
+
     def landed(self, state: _State, landing: Any) -> Bool[Array, ""]:
         """Whether `landing` needs no second try."""
         del state, landing

@@ -58,7 +58,8 @@ def on_blocks(fn, *xs):
         lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]) if extra else x, xs
     )
     block = jax.tree_util.tree_map(lambda x: x[:BLOCK], full)
-    shape = jax.eval_shape(lambda b: jax.vmap(fn)(*b), block)
+    # `fn` is traced once: its jaxpr gives the output's shapes and is the loop's body.
+    closed, shape = jax.make_jaxpr(lambda b: jax.vmap(fn)(*b), return_shape=True)(block)
     out = jax.tree_util.tree_map(
         lambda s: jnp.zeros((blocks * BLOCK, *s.shape[1:]), s.dtype), shape
     )
@@ -66,7 +67,8 @@ def on_blocks(fn, *xs):
     def body(i, out):
         start = i * BLOCK
         b = jax.tree_util.tree_map(lambda x: jax.lax.dynamic_slice_in_dim(x, start, BLOCK), full)
-        res = jax.vmap(fn)(*b)
+        flat = jax.core.eval_jaxpr(closed.jaxpr, closed.consts, *jax.tree_util.tree_leaves(b))
+        res = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(shape), flat)
         return jax.tree_util.tree_map(
             lambda o, r: jax.lax.dynamic_update_slice_in_dim(o, r, start, 0), out, res
         )

@@ -531,6 +531,11 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
             linear_solver=self.linear_solver,
         )
 
+    def landing_shape(self, homotopy, a, args, state: NormalFlowState) -> Landing:
+        """The shapes of `land`'s `Landing` for an anchor like `a` (no trace of `land`)."""
+        del homotopy, args, state
+        return Landing.shape_of(a)
+
     def landed(self, state: NormalFlowState, landing: Landing) -> Bool[Array, ""]:
         """Whether the path needs no second end game: it did not cross alpha = 1, or it
         landed (a finite fresh residual there within `residual_tol`)."""
@@ -577,7 +582,7 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
             landing, k = carry
             return self.land_round(homotopy, a, args, state, landing, k == 1), k + 1
 
-        shape = jax.eval_shape(lambda: self.land(homotopy, a, args, state))
+        shape = self.landing_shape(homotopy, a, args, state)
         unused = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shape)
         landing, _ = jax.lax.while_loop(again, round_, (unused, jnp.zeros((), jnp.int32)))
         return landing

@@ -120,6 +120,20 @@ def cubic(x, args):
     return x**3 - 6 * x**2 + 11 * x - 6.5
 
 
+def test_the_landing_shape_is_that_of_the_end_game():
+    # `NormalFlow.landing_shape` spares a batch a trace of the end game: it must give what
+    # tracing `land` gives, leaf for leaf.
+    solver = dh.NormalFlow()
+    hom = dh.FixedPointHomotopy(brown)
+    a = jnp.full(5, 0.3)
+    state = solver.init(hom, a, None)
+    traced = jax.eval_shape(lambda: solver.land(hom, a, None, state))
+    given = solver.landing_shape(hom, a, None, state)
+    assert jax.tree_util.tree_structure(given) == jax.tree_util.tree_structure(traced)
+    for g, t in zip(jax.tree_util.tree_leaves(given), jax.tree_util.tree_leaves(traced)):
+        assert (g.shape, g.dtype) == (t.shape, t.dtype)
+
+
 def test_tracks_through_turning_points():
     r = dh.track(cubic, jnp.zeros(1), solver=dh.NormalFlow(record=100))
     assert bool(r.succeeded)
