@@ -401,8 +401,11 @@ def test_split_over_two_host_devices_matches_one():
         import dockhomotopy as dh
         from tests.helpers import brown
         assert len(jax.devices()) == 2, jax.devices()
-        anchors = jax.random.uniform(jax.random.PRNGKey(5), (11, 5), minval=-1, maxval=1)
+        # Several hundred lanes per device, concurrently (jaxlib's LAPACK deadlocked here),
+        # an odd count (the devices' shares are padded).
+        anchors = jax.random.uniform(jax.random.PRNGKey(6), (601, 5), minval=-1, maxval=1)
         two = dh.track_batch(brown, anchors)
+        assert int(np.sum(np.asarray(two.succeeded))) == 601
         one = dh.track_batch(brown, anchors, devices=jax.devices()[:1])
         assert np.array_equal(np.asarray(two.succeeded), np.asarray(one.succeeded))
         assert list(two.result_names()) == list(one.result_names())
@@ -411,10 +414,6 @@ def test_split_over_two_host_devices_matches_one():
         # Under jit the split is a shard_map of single pools: the same answers.
         jitted = jax.jit(lambda a: dh.track_batch(brown, a))(anchors)
         assert np.max(np.abs(np.asarray(jitted.value) - np.asarray(one.value))) < 1e-12
-        # Several hundred lanes per device, concurrently (jaxlib's LAPACK deadlocked here).
-        many = jax.random.uniform(jax.random.PRNGKey(6), (600, 5), minval=-1, maxval=1)
-        both = dh.track_batch(brown, many)
-        assert int(np.sum(np.asarray(both.succeeded))) == 600
         try:
             dh.track_batch(brown, anchors, solver=dh.NormalFlow(linear_solver=dh.LU()))
         except ValueError as e:

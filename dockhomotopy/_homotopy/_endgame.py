@@ -26,6 +26,8 @@ from ._maps import AbstractHomotopy
 
 _BISECTIONS = 40
 _CHORD_CORRECTIONS = 2
+# The phases of the end game's loop.
+_CHORD, _NEWTON, _DONE = 0, 1, 2
 
 
 class Landing(eqx.Module):
@@ -46,6 +48,23 @@ class Landing(eqx.Module):
         flag = jax.ShapeDtypeStruct((), jnp.bool_)
         count = jax.ShapeDtypeStruct((), jnp.int32)
         return cls(jax.ShapeDtypeStruct(a.shape, a.dtype), flag, flag, real, real, count)
+
+
+class _EndGame(eqx.Module):
+    # The end game's loop: its phase, the chord iterations done and the corrections done
+    # in the current one, the bracket (lo, hi) around alpha = 1 and the point (z, t)
+    # being corrected, Newton's iterate w, its count and flags.
+    phase: Int[Array, ""]
+    chords: Int[Array, ""]
+    j: Int[Array, ""]
+    lo: CurvePoint
+    hi: CurvePoint
+    z: Float[Array, " n1"]
+    t: Float[Array, " n1"]
+    w: Float[Array, " n"]
+    k: Int[Array, ""]
+    converged: Bool[Array, ""]
+    failed: Bool[Array, ""]
 
 
 def _alpha_one_with_tangent(p0: CurvePoint, p1: CurvePoint):
@@ -90,58 +109,90 @@ def land_on_one(
     `previous` to (1, w)), and `num_jac`.
     """
 
-    def chord_cond(c):
-        i, lo, hi, z = c
-        return crossed & (i < chord_iters) & (jnp.abs(z[0] - 1) > atol)
+    # One loop, and one evaluation of the map's Jacobian in it (so that it is compiled
+    # once): chord corrections at y = z, then Newton's steps at y = (1, w), where the
+    # map's Jacobian less its alpha column is F's.
+    one = jnp.ones((1,), current.y.dtype)
 
-    def chord_body(c):
-        i, lo, hi, _ = c
-        z, t = _alpha_one_with_tangent(lo, hi)
-
-        def correct(_, zt):
-            z, t = zt
-            r, jac = homotopy.value_and_jacobian(z, a, args)
-            nt = linear_solver.newton_and_tangent(jac, r, t)
-            return z - nt.step, nt.tangent
-
-        # A loop, not unrolled: the Jacobian is compiled once.
-        z, t = jax.lax.fori_loop(0, _CHORD_CORRECTIONS, correct, (z, t))
-        ok = jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(t))
-        point = CurvePoint(lo.s + jnp.linalg.norm(z - lo.y), z, t)
-        lo = select(ok & (z[0] < 1), point, lo)
-        hi = select(ok & (z[0] >= 1), point, hi)
-        z = jnp.where(ok, z, hi.y)
-        return i + 1, lo, hi, z
-
-    chord0 = (jnp.zeros((), jnp.int32), previous, current, current.y)
-    chords, lo, hi, z = jax.lax.while_loop(chord_cond, chord_body, chord0)
-    guess, _ = _alpha_one_with_tangent(lo, hi)
-    w0 = jnp.where(crossed, guess[1:], current.y[1:])
-
-    def cond(c):
-        w, k, converged, failed = c
-        return crossed & (k < max_iters) & ~converged & ~failed
+    def chords_go_on(i, z):
+        return (i < chord_iters) & (jnp.abs(z[0] - 1) > atol)
 
     def body(c):
-        w, k, _, _ = c
-        f, jac = homotopy.target_value_and_jacobian(w, a, args)
-        dw, _ = linear_solver.newton_step(jac, f)
-        w_new = w - dw
+        lo, hi = c.lo, c.hi
+        y = jnp.where(c.phase == _CHORD, c.z, jnp.concatenate([one, c.w]))
+        r, jac = homotopy.value_and_jacobian(y, a, args)
+        # A chord correction: a normal-flow Newton step back onto the curve.
+        nt = linear_solver.newton_and_tangent(jac, r, c.t)
+        z, t, j = c.z - nt.step, nt.tangent, c.j + 1
+        chord_done = (c.phase == _CHORD) & (j == _CHORD_CORRECTIONS)
+        ok = jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(t))
+        point = CurvePoint(lo.s + jnp.linalg.norm(z - lo.y), z, t)
+        lo = select(chord_done & ok & (z[0] < 1), point, lo)
+        hi = select(chord_done & ok & (z[0] >= 1), point, hi)
+        z = jnp.where(chord_done & ~ok, hi.y, z)
+        chords = c.chords + chord_done
+        more = chords_go_on(chords, z)
+        z_next, t_next = _alpha_one_with_tangent(lo, hi)
+        newton_next = jnp.where(max_iters > 0, _NEWTON, _DONE)
+        # A Newton step on F(w) = rho(1, w), alpha held at exactly 1.
+        dw, _ = linear_solver.newton_step(jac[:, 1:], r)
+        w_new = c.w - dw
         finite = jnp.all(jnp.isfinite(w_new))
         converged = finite & (jnp.linalg.norm(dw) <= rtol * jnp.linalg.norm(w_new) + atol)
-        return jnp.where(finite, w_new, w), k + 1, converged, ~finite
+        k = c.k + 1
+        newton_over = ~finite | converged | (k >= max_iters)
+        in_chord, in_newton = c.phase == _CHORD, c.phase == _NEWTON
+        phase = jnp.where(
+            in_chord,
+            jnp.where(chord_done, jnp.where(more, _CHORD, newton_next), _CHORD),
+            jnp.where(in_newton & ~newton_over, _NEWTON, _DONE),
+        )
+        restart = chord_done & more
+        return _EndGame(
+            phase=phase.astype(jnp.int32),
+            chords=chords,
+            j=jnp.where(chord_done, 0, j),
+            lo=lo,
+            hi=hi,
+            z=jnp.where(restart, z_next, z),
+            t=jnp.where(restart, t_next, t),
+            w=jnp.where(
+                in_chord, jnp.where(chord_done & ~more, z_next[1:], c.w),
+                jnp.where(in_newton & finite, w_new, c.w),
+            ),
+            k=jnp.where(in_newton, k, c.k),
+            converged=jnp.where(in_newton, converged, c.converged),
+            failed=jnp.where(in_newton, ~finite, c.failed),
+        )  # fmt: skip
 
-    init = (w0, jnp.zeros((), jnp.int32), jnp.array(False), jnp.array(False))
-    w, k, converged, failed = jax.lax.while_loop(cond, body, init)
+    z0, t0 = _alpha_one_with_tangent(previous, current)
+    chord_first = chords_go_on(jnp.zeros((), jnp.int32), current.y)
+    newton_first = jnp.where(max_iters > 0, _NEWTON, _DONE)
+    phase0 = jnp.where(crossed, jnp.where(chord_first, _CHORD, newton_first), _DONE)
+    init = _EndGame(
+        phase=phase0.astype(jnp.int32),
+        chords=jnp.zeros((), jnp.int32),
+        j=jnp.zeros((), jnp.int32),
+        lo=previous,
+        hi=current,
+        z=z0,
+        t=t0,
+        w=jnp.where(crossed, z0[1:], current.y[1:]),
+        k=jnp.zeros((), jnp.int32),
+        converged=jnp.array(False),
+        failed=jnp.array(False),
+    )
+    c = jax.lax.while_loop(lambda c: c.phase != _DONE, body, init)
+    w, converged, failed = c.w, c.converged, c.failed
     f = homotopy.target(w, a, args)
     residual = jnp.linalg.norm(f)
     finite = ~failed & jnp.all(jnp.isfinite(f))
-    y_end = jnp.concatenate([jnp.ones((1,), w.dtype), w])
+    y_end = jnp.concatenate([one, w])
     return Landing(
         w=w,
         converged=converged,
         finite=finite,
         residual=jnp.where(jnp.isfinite(residual), residual, jnp.inf),
         last_chord=jnp.linalg.norm(y_end - previous.y),
-        num_jac=k + _CHORD_CORRECTIONS * chords,
+        num_jac=c.k + _CHORD_CORRECTIONS * c.chords,
     )
