@@ -20,7 +20,7 @@ from ._files import json_text
 from ._homotopy._batch import track_batch
 from ._homotopy._deprecated import warn_once
 from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
-from ._homotopy._lanes import on_blocks
+from ._homotopy._lanes import on_blocks, pad_lanes
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
@@ -180,6 +180,15 @@ def _reduced_hessians(problem: AbstractProblem, ws, args):
     return jax.vmap(problem.reduced_hessian, in_axes=(0, None))(ws, args)
 
 
+def _hessians_of(problem: AbstractProblem, ws, args):
+    # The reduced Hessians at the rows of ws, computed on a multiple of `LANES` rows (copies
+    # of the last fill the rest): one program for up to 8 distinct roots, whatever their
+    # number in this call (a sweep's betas differ in it).
+    num = ws.shape[0]
+    out = _reduced_hessians(problem, pad_lanes(ws, num), args)
+    return None if out is None else out[:num]
+
+
 def _distinct_solutions(ws, verified, norms, verdict) -> list[Solution]:
     # One Solution per group of verified roots that agree, represented by its most accurate
     # member, sorted by cost.
@@ -209,7 +218,7 @@ def _classify(problem: AbstractProblem, solutions: list[Solution], args) -> None
     if not solutions:
         return
     reps = jnp.asarray(np.stack([s.w for s in solutions]))
-    hessians = _reduced_hessians(problem, reps, args)
+    hessians = _hessians_of(problem, reps, args)
     if hessians is None:
         return
     for s, h in zip(solutions, np.asarray(hessians)):
