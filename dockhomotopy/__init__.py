@@ -41,6 +41,7 @@ from ._examples import free_floating_example as free_floating_example
 from ._examples import orbital_args as orbital_args
 from ._examples import orbital_example as orbital_example
 from ._examples import orbital_ode_example as orbital_ode_example
+from ._examples import soft_docking_example as soft_docking_example
 from ._examples import weighted_example as weighted_example
 from ._files import check_writable as check_writable
 from ._files import json_text as json_text
@@ -70,14 +71,22 @@ from ._homotopy._results import to_optimistix as to_optimistix
 from ._homotopy._track import track as track
 
 # The optimal-control formulation (the paper's Section 2) and the paper's robot and targets.
+from ._ocp import AbstractAccelerationLagrangian as AbstractAccelerationLagrangian
 from ._ocp import AbstractLagrangian as AbstractLagrangian
+from ._ocp import AccelerationNorm as AccelerationNorm
 from ._ocp import Bounds as Bounds
 from ._ocp import DockingProblem as DockingProblem
 from ._ocp import Endpoint as Endpoint
 from ._ocp import EulerLagrange as EulerLagrange
+from ._ocp import EulerPoisson as EulerPoisson
+from ._ocp import FunctionAccelerationLagrangian as FunctionAccelerationLagrangian
 from ._ocp import FunctionLagrangian as FunctionLagrangian
 from ._ocp import Scaling as Scaling
+from ._ocp import PoissonState as PoissonState
 from ._ocp import Shooting as Shooting
+from ._ocp import SoftDockingProblem as SoftDockingProblem
+from ._ocp import SoftUnknowns as SoftUnknowns
+from ._ocp import SpeedAccelerationMix as SpeedAccelerationMix
 from ._ocp import SquaredSpeed as SquaredSpeed
 from ._ocp import TerminalRank as TerminalRank
 from ._ocp import Trajectory as Trajectory

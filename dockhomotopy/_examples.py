@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
 
-from ._ocp import DockingProblem, WeightedSpeed
+from ._ocp import DockingProblem, SoftDockingProblem, SpeedAccelerationMix, WeightedSpeed
 from ._orbital import (
     ClohessyWiltshireTarget,
     ODETarget,
@@ -338,3 +338,49 @@ def free_floating_example(
     robot.check_args(args)
     problem = DockingProblem(robot, LinearTarget(), lagrangian, kind=1)
     return problem, args
+
+
+SOFT_EXAMPLES = {1: "example1", 2: "example2", 3: "example3"}
+"""The paper's examples whose robot, target and matched components `soft_docking_example`
+reuses."""
+
+
+def soft_docking_example(
+    c: float = 1.0, problem: int = 2, example: int = 2
+) -> tuple[SoftDockingProblem, PyTree]:
+    """Soft docking with accelerations, φ = q̇ᵀq̇ + c q̈ᵀq̈, on a paper's robot and target.
+
+    The robot starts at rest at C₀ = 0 (q̇(0) = 0). `example` picks the paper's target and
+    matched components: 1, the target of eq. 31 (β = 45°) and its pose (x, y, ψ); 2, the
+    target of eq. 32 and its pose; 3, that target's position (x, y). Problem 2 also matches
+    the same components of the velocity (for Example 2 all six conditions, independent
+    here: q̇_f is free of q_f). The unknowns are w = (q̈(0), q⃛(0), d, [e,] t_f): 14 for
+    Problem 1 of Examples 1 and 2, 17 for Problem 2 of Example 2, 15 for Example 3's.
+
+    **Arguments:**
+
+    - `c`: the acceleration weight c₂ = c (s², > 0 and finite; c₁ = 1).
+    - `problem`: 1 (pose) or 2 (pose and velocity).
+    - `example`: 1, 2 or 3, as above.
+
+    **Returns:**
+
+    `(problem, args)`: a [`dockhomotopy.SoftDockingProblem`][] and the example's `args`
+    (those of [`dockhomotopy.example1_args`][] or [`dockhomotopy.example2_args`][]).
+
+    Raises a one-line `ValueError` for a `c` that is not a finite number > 0, or a
+    `problem` or `example` out of range.
+    """
+    if isinstance(c, bool) or np.shape(c) != () or not np.isfinite(c) or not c > 0:
+        raise ValueError(f"soft_docking_example: c must be a finite number > 0, got {c!r}")
+    if problem not in (1, 2):
+        raise ValueError(f"soft_docking_example: problem must be 1 or 2, got {problem!r}")
+    if example not in SOFT_EXAMPLES:
+        raise ValueError(f"soft_docking_example: example must be 1, 2 or 3, got {example!r}")
+    match = (0, 1) if example == 3 else (0, 1, 2)
+    args = example1_args() if example == 1 else example2_args()
+    lagrangian = SpeedAccelerationMix(1.0, float(c))
+    soft = SoftDockingProblem(
+        PlanarManipulator(3), LinearTarget(), lagrangian, kind=problem, match=match
+    )
+    return soft, args

@@ -7,6 +7,12 @@ from ._euler_lagrange import FunctionLagrangian as FunctionLagrangian
 from ._euler_lagrange import SquaredSpeed as SquaredSpeed
 from ._euler_lagrange import WeightedSpeed as WeightedSpeed
 from ._euler_lagrange import link_cosine_mass as link_cosine_mass
+from ._euler_poisson import AbstractAccelerationLagrangian as AbstractAccelerationLagrangian
+from ._euler_poisson import AccelerationNorm as AccelerationNorm
+from ._euler_poisson import EulerPoisson as EulerPoisson
+from ._euler_poisson import FunctionAccelerationLagrangian as FunctionAccelerationLagrangian
+from ._euler_poisson import PoissonState as PoissonState
+from ._euler_poisson import SpeedAccelerationMix as SpeedAccelerationMix
 from ._problem import DockingProblem as DockingProblem
 from ._problem import Endpoint as Endpoint
 from ._problem import Trajectory as Trajectory
@@ -19,4 +25,6 @@ from ._scaling import characteristic_scales as characteristic_scales
 from ._second_order import reduced_hessian as reduced_hessian
 from ._second_order import second_order_kind as second_order_kind
 from ._shooting import Shooting as Shooting
+from ._soft_docking import SoftDockingProblem as SoftDockingProblem
+from ._soft_docking import SoftUnknowns as SoftUnknowns
 from ._trivial import TrivialDockingProblem as TrivialDockingProblem

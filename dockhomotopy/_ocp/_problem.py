@@ -78,6 +78,17 @@ def _rows(x: Array, indices: tuple[int, ...]) -> Array:
     return jnp.stack([x[i] for i in indices])
 
 
+def pose_conditions(robot, target, match, q_f, t_f, args) -> Float[Array, " m"]:
+    """F(q_f, t_f) = f(q_f) − r_t(t_f) on the indices `match` (eq. 15a)."""
+    return _rows(robot.forward(q_f, args) - target(t_f, args), match)
+
+
+def velocity_conditions(robot, target, match_velocity, q_f, qdot_f, t_f, args):
+    """G(q_f, q̇_f, t_f) = J(q_f) q̇_f − ṙ_t(t_f) on the indices `match_velocity` (eq. 15b)."""
+    _, rdot = jax.jvp(lambda q: robot.forward(q, args), (q_f,), (qdot_f,))
+    return _rows(rdot - target.velocity(t_f, args), match_velocity)
+
+
 class ShootingProblem(AbstractProblem):
     """What the roots of a shooting residual mean (the common part of
     [`dockhomotopy.DockingProblem`][] and [`dockhomotopy.TrivialDockingProblem`][]): the
@@ -418,12 +429,13 @@ class DockingProblem(ShootingProblem):
 
     def pose_conditions(self, q_f, t_f, args) -> Float[Array, " m"]:
         """F(q_f, t_f) = f(q_f) − r_t(t_f) on `match` (eq. 15a)."""
-        return _rows(self.robot.forward(q_f, args) - self.target(t_f, args), self.match)
+        return pose_conditions(self.robot, self.target, self.match, q_f, t_f, args)
 
     def velocity_conditions(self, q_f, qdot_f, t_f, args) -> Float[Array, " mv"]:
         """G(q_f, q̇_f, t_f) = J(q_f) q̇_f − ṙ_t(t_f) on `match_velocity` (eq. 15b)."""
-        _, rdot = jax.jvp(lambda q: self.robot.forward(q, args), (q_f,), (qdot_f,))
-        return _rows(rdot - self.target.velocity(t_f, args), self.match_velocity)
+        return velocity_conditions(
+            self.robot, self.target, self.match_velocity, q_f, qdot_f, t_f, args
+        )
 
     def _flow_with_derivatives(self, qdot0, t_f, args):
         # The flow map and its n + 1 directional derivatives (the shooting's own JVP rule

@@ -49,14 +49,19 @@ def reduced_hessian(
             ]
         )
 
-    def lagrangian(z_):
-        cost = problem.flow(z_[:n], z_[n], args).cost
-        return cost - jnp.concatenate([d, e]) @ constraints(z_)
+    cost = lambda z_: problem.flow(z_[:n], z_[n], args).cost
+    return constrained_hessian(cost, constraints, z, jnp.concatenate([d, e]))
 
+
+def constrained_hessian(cost, constraints, z, multipliers) -> Float[Array, "k k"]:
+    """Zᵀ ∇²(cost − multipliers · constraints) Z at z, the columns of Z an orthonormal basis
+    of the null space of ∂constraints/∂z: the reduced Hessian of any finite-dimensional
+    parametrisation z of the extremals (functions `cost(z)`, `constraints(z)`)."""
+    lagrangian = lambda z_: cost(z_) - multipliers @ constraints(z_)
     hessian = jax.jacfwd(jax.jacfwd(lagrangian))(z)
     jac = jax.jacfwd(constraints)(z)
     _, _, vt = jnp.linalg.svd(jac, full_matrices=True)
-    basis = vt[problem.num_conditions :].T
+    basis = vt[multipliers.shape[0] :].T
     hessian = 0.5 * (hessian + hessian.T)
     return basis.T @ hessian @ basis
 

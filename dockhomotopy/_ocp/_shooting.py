@@ -62,6 +62,10 @@ class Shooting(eqx.Module):
 
     def _solve(self, euler_lagrange, c0, qdot0, t_f, args, saveat):
         y0 = (c0, qdot0, jnp.zeros((), jnp.result_type(c0, qdot0, t_f)))
+        return self._diffeqsolve(euler_lagrange, y0, t_f, args, saveat)
+
+    def _diffeqsolve(self, equations, y0, t_f, args, saveat):
+        # Any equations with a `vector_field(t, y, args)` over the normalised time.
         if self.steps is None:
             controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
             dt0, max_steps = self.dt0, self.max_steps
@@ -75,7 +79,7 @@ class Shooting(eqx.Module):
             t1=1.0,
             dt0=dt0,
             y0=y0,
-            args=(euler_lagrange, t_f, args),
+            args=(equations, t_f, args),
             saveat=saveat,
             stepsize_controller=controller,
             adjoint=diffrax.ForwardMode(),
@@ -145,6 +149,36 @@ class Shooting(eqx.Module):
         `ok`).
         """
         return _flow_derivatives(self, euler_lagrange, c0, qdot0, t_f, args)
+
+    def integrate(
+        self, equations, y0: tuple, t_f: Scalar, args: PyTree, ts=None
+    ) -> tuple[tuple, Bool[Array, ""]]:
+        """Integrate any `equations.vector_field(t, y, args)` from y(0) = `y0` to t_f.
+
+        This is how the second-order extremals of [`dockhomotopy.EulerPoisson`][] are
+        integrated, with the same options, normalised time and forward-mode derivatives as
+        the first-order flow.
+
+        **Arguments:**
+
+        - `equations`: a Module with `vector_field(t, y, args)`, `y` a tuple of arrays.
+        - `y0`: the state at t = 0.
+        - `t_f`: the final time (any real number).
+        - `args`: passed to the vector field.
+        - `ts`: if given, physical times in [0, t_f] to sample at instead of t_f alone.
+
+        **Returns:**
+
+        `(y, ok)`: the state at t_f (each leaf with a leading axis of `len(ts)` when `ts` is
+        given) and whether the solve succeeded; the state is NaN where it did not.
+        """
+        if self.steps is not None:
+            raise ValueError("Shooting.integrate: fixed steps are for straight-line extremals")
+        saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=jnp.asarray(ts) / t_f)
+        sol = self._diffeqsolve(equations, y0, t_f, args, saveat)
+        ok = sol.result == diffrax.RESULTS.successful
+        ys = sol.ys if ts is not None else tuple(y[-1] for y in sol.ys)
+        return tuple(jnp.where(ok, y, jnp.nan) for y in ys), ok
 
     def _fixed_steps(self, euler_lagrange, c0, qdot0, t_f, args):
         # The solver's own steps, called directly: with no error control there is nothing
