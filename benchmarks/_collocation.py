@@ -27,6 +27,13 @@ def _forward(ca, q, lengths):
     return ca.vertcat(x, y, angles[-1])
 
 
+def _velocity(ca, q, qdot, lengths):
+    k = len(lengths)
+    x = qdot[0] - sum(lengths[i] * ca.sin(q[2 + i]) * qdot[2 + i] for i in range(k))
+    y = qdot[1] + sum(lengths[i] * ca.cos(q[2 + i]) * qdot[2 + i] for i in range(k))
+    return ca.vertcat(x, y, qdot[1 + k])
+
+
 def collocate(
     args: dict,
     *,
@@ -57,7 +64,8 @@ def collocate(
     - `fixed_t_f`: if given, t_f is fixed at this value instead of free.
 
     **Returns:** a dict with `t_f`, `cost`, `status` (IPOPT's return status), `success`,
-    `ts` (2N + 1 points with midpoints), `q`, `qdot`, `qddot` on them, `iterations`.
+    `ts` (2N + 1 points with midpoints), `q`, `qdot`, `qddot`, `qdddot` on them,
+    `iterations`.
     """
     import casadi as ca
 
@@ -93,8 +101,7 @@ def collocate(
     for i in match:
         opti.subject_to(pose[i] == 0)
     if kind == 2:
-        jac = ca.jacobian(_forward(ca, q[:, end], lengths), q[:, end])
-        rdot = ca.mtimes(jac, qd[:, end]) - v
+        rdot = _velocity(ca, q[:, end], qd[:, end], lengths) - v
         for i in match_velocity:
             opti.subject_to(rdot[i] == 0)
     opti.subject_to(t_f >= 1e-3)
@@ -141,4 +148,29 @@ def collocate(
         "q": np.asarray(value(q)).T,
         "qdot": np.asarray(value(qd)).T,
         "qddot": np.asarray(value(qdd)).T,
+        "qdddot": np.asarray(value(jerk)).T,
     }
+
+
+def unknowns_from_collocation(problem, args, out):
+    """A first guess of a `SoftDockingProblem`'s unknowns (q_f, q̇_f, d, e, t_f) from a
+    collocation solution: its end state and t_f, and the multipliers with which the
+    extremal through that end state best returns to (C₀, V₀) at t = 0 (least squares; for
+    the mix, whose flow is linear, one Gauss–Newton step solves it). The collocation's own
+    estimate of q⃛(t_f) is too rough for the multipliers (the control at the mesh's end)."""
+    import jax
+    import jax.numpy as jnp
+
+    n, m = problem.num_coordinates, len(problem.match)
+    head = jnp.concatenate([jnp.asarray(out["q"][-1]), jnp.asarray(out["qdot"][-1])])
+    t_f = jnp.reshape(jnp.asarray(out["t_f"]), (1,))
+    multipliers = jnp.zeros(problem.num_conditions)
+    def rows(lam):
+        r = problem.residual(jnp.concatenate([head, lam, t_f]), args)[: 2 * n]
+        return r, r
+
+    step = jax.jit(jax.jacfwd(rows, has_aux=True))
+    for _ in range(3):
+        jac, r = step(multipliers)
+        multipliers = multipliers - jnp.linalg.lstsq(jac, r)[0]
+    return problem.join(head[:n], head[n:], multipliers[:m], multipliers[m:], t_f[0])

@@ -34,7 +34,8 @@ from ._shooting import Shooting
 
 
 MULTIPLIER_BOX = 0.1
-CONDITION_SIGN = 1.0
+POSE_SIGN = 1.0
+VELOCITY_SIGN = 1.0
 TRANSVERSALITY_SIGN = 1.0
 
 
@@ -367,7 +368,8 @@ class SoftDockingProblem(ShootingProblem):
             [
                 first.q - self.initial_configuration(args),
                 first.qdot - self.initial_velocity(args),
-                CONDITION_SIGN * values,
+                POSE_SIGN * values[: len(self.match)],
+                VELOCITY_SIGN * values[len(self.match) :],
                 jnp.reshape(TRANSVERSALITY_SIGN * (-hamiltonian - g_t), (1,)),
             ]
         )
