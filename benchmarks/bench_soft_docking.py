@@ -221,7 +221,8 @@ def main(argv=None) -> int:
     for t_f in ([2.0, 8.0] if opts.quick else [2.0, 4.0, 8.0, 16.0, 32.0]):
         out = collocate(
             args2, kind=2, match=(0, 1, 2), match_velocity=(0, 1, 2), c1=0.0, c2=1.0,
-            intervals=50, fixed_t_f=t_f,
+            intervals=50,
+            fixed_t_f=t_f,
         )
         pure.append({"t_f": t_f, "cost": out["cost"], "cost_times_t_f": out["cost"] * t_f})
 

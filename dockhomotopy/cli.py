@@ -2,8 +2,9 @@
 
 ```
 dockhomotopy reproduce --out DIR [--anchors N] [--seed S] [--quick] [--quiet]
-dockhomotopy solve --example {1,2,3,orbital,orbital-ode,free-floating} [--beta DEG]
-                   [--omega RAD_S] [--anchors N] [--seed S] [--json] [--quiet]
+dockhomotopy solve --example {1,2,3,orbital,orbital-ode,free-floating,soft,soft-pose}
+                   [--beta DEG] [--omega RAD_S] [--c S2] [--anchors N] [--seed S] [--json]
+                   [--quiet]
 dockhomotopy sweep --beta START:STOP:STEP --out FILE.csv [--anchors N] [--continuation] [--quiet]
                    [--workers N | --scheduler ADDRESS]
 ```
@@ -140,7 +141,11 @@ NAMED_EXAMPLES = {
     "orbital": "target in Clohessy-Wiltshire relative motion (closed form), tumbling at omega",
     "orbital-ode": "the same target under two-body gravity, integrated by diffrax, tumbling",
     "free-floating": "Example 1's target, the base floating freely (its centre of mass fixed)",
+    "soft": "Example 2's target, pose and velocity matched (Problem 2) with accelerations in "
+    "the cost, phi = qdot'qdot + c qddot'qddot",
+    "soft-pose": "the same cost and target, pose only (Problem 1)",
 }
+SOFT_EXAMPLES = ("soft", "soft-pose")
 
 
 def _example_name(text: str) -> int | str:
@@ -162,9 +167,30 @@ def _orbital(example: str, omega: float | None):
     return problem, args, f"Orbital target ({what}, Problem 1, omega = {omega:g} rad/s)"
 
 
-def _example(example: int | str, beta: float | None, omega: float | None = None):
+def _soft(example: str, c: float | None):
+    """`(problem, args, label)` for a soft docking example with acceleration weight c (s^2)."""
+    c = 1.0 if c is None else c
+    kind = 2 if example == "soft" else 1
+    problem, args = dh.soft_docking_example(c, problem=kind, example=2)
+    what = "pose and velocity" if kind == 2 else "pose"
+    return problem, args, f"Soft docking with accelerations (Problem {kind}, {what}, c = {c:g} s^2)"
+
+
+def _example(
+    example: int | str, beta: float | None, omega: float | None = None, c: float | None = None
+):
     """`(problem, args, label)` for Example 1 (at beta degrees), 2 or 3, a named orbital
-    example (at omega rad/s) or the free-floating one (at beta degrees)."""
+    example (at omega rad/s), the free-floating one (at beta degrees) or a soft docking one
+    (acceleration weight c)."""
+    if c is not None and example not in SOFT_EXAMPLES:
+        raise ValueError(f"--c applies to the soft examples only ({', '.join(SOFT_EXAMPLES)})")
+    if example in SOFT_EXAMPLES:
+        for flag, value in (("--beta", beta), ("--omega", omega)):
+            if value is not None:
+                raise ValueError(f"{flag} does not apply to --example {example}")
+        if c is not None and not c > 0:
+            raise ValueError(f"--c must be > 0 (the acceleration weight, s^2), got {c:g}")
+        return _soft(example, c)
     if example == "free-floating":
         if omega is not None:
             raise ValueError(
@@ -220,7 +246,7 @@ def _run_solve(ns) -> int:
         _plot_module("--plot")
     if ns.animate is not None:
         _plot_module("--animate").check_animation_path(ns.animate, "--animate")
-    problem, args, label = _example(ns.example, ns.beta, ns.omega)
+    problem, args, label = _example(ns.example, ns.beta, ns.omega, ns.c)
     dh.check_solve_fits(ns.anchors, problem)
     key = jax.random.PRNGKey(ns.seed)
     with_beta = ns.example in (1, "free-floating")
@@ -228,6 +254,8 @@ def _run_solve(ns) -> int:
     meta = {"command": "solve", "example": ns.example, "beta_deg": beta, "seed": ns.seed}
     if ns.example in ("orbital", "orbital-ode"):
         meta["omega"] = float(args["omega"])
+    if ns.example in SOFT_EXAMPLES:
+        meta["c"] = 1.0 if ns.c is None else ns.c
     report, _, _ = dh.timed_solve(
         label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet
     )
@@ -458,7 +486,17 @@ def _add_solve(p) -> None:
         help="1: pose match, target (10t, 10 + 10t, beta) (Problem 1); 2: pose and "
         "velocity match, target (10t, 10 + 10t, t) (Problem 2); 3: position and "
         "velocity match, same target (Problem 2); "
-        + "; ".join(f"{k}: {v} (Problem 1)" for k, v in NAMED_EXAMPLES.items()),
+        + "; ".join(
+            f"{k}: {v}" + ("" if k in SOFT_EXAMPLES else " (Problem 1)")
+            for k, v in NAMED_EXAMPLES.items()
+        ),
+    )
+    p.add_argument(
+        "--c",
+        type=_finite_float,
+        default=None,
+        metavar="S2",
+        help="the soft examples' acceleration weight c in s^2 (default 1); soft examples only",
     )
     p.add_argument(
         "--beta",
