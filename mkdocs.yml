@@ -87,6 +87,7 @@ nav:
       - A sweep over beta: notebooks/03_beta_sweep.ipynb
       - Soft docking (Examples 2 and 3): notebooks/04_soft_docking.ipynb
       - Orbital and tumbling targets, a free-floating base: notebooks/05_orbital_targets.ipynb
+      - Soft docking with accelerations: notebooks/06_soft_docking_accelerations.ipynb
   - Distributed sweeps: distributed.md
   - API:
       - The homotopy tracker: api/tracker.md

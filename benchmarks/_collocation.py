@@ -165,6 +165,7 @@ def unknowns_from_collocation(problem, args, out):
     head = jnp.concatenate([jnp.asarray(out["q"][-1]), jnp.asarray(out["qdot"][-1])])
     t_f = jnp.reshape(jnp.asarray(out["t_f"]), (1,))
     multipliers = jnp.zeros(problem.num_conditions)
+
     def rows(lam):
         r = problem.residual(jnp.concatenate([head, lam, t_f]), args)[: 2 * n]
         return r, r

@@ -124,16 +124,16 @@ def _continuation(dh, jax, jnp, np, eqx, legs):
         return eqx.tree_at(lambda p: p.lagrangian.acceleration_weight, problem, c)
 
     rows = [{"c": legs[0], "t_f": report.best.t_f, "cost": report.best.cost, "result": "solve"}]
+
+    def rho(alpha, w_scaled, args_and_logs):
+        args_, (log_start, log_end) = args_and_logs
+        c = jnp.exp((1 - alpha) * log_start + alpha * log_end)
+        return scaling.scaled_residual(with_c(c), w_scaled, args_)
+
     for c_start, c_end in zip(legs, legs[1:]):
-        log_start, log_end = np.log(c_start), np.log(c_end)
-
-        def rho(alpha, w_scaled, args_):
-            c = jnp.exp((1 - alpha) * log_start + alpha * log_end)
-            return scaling.scaled_residual(with_c(c), w_scaled, args_)
-
-        res = dh.track(
-            None, scaling.to_scaled(w), args, homotopy=dh.CustomHomotopy(rho)
-        )
+        # Each leg's c in `args`: one compiled tracker serves every leg.
+        logs = (jnp.log(c_start), jnp.log(c_end))
+        res = dh.track(None, scaling.to_scaled(w), (args, logs), homotopy=dh.CustomHomotopy(rho))
         w_new = scaling.from_scaled(res.value)
         end = with_c(c_end)
         residual = float(jnp.linalg.norm(end.residual(w_new, args)))
@@ -218,9 +218,14 @@ def main(argv=None) -> int:
 
     _, args2 = dh.soft_docking_example(1.0, 2, 2)
     pure = []
-    for t_f in ([2.0, 8.0] if opts.quick else [2.0, 4.0, 8.0, 16.0, 32.0]):
+    for t_f in [2.0, 8.0] if opts.quick else [2.0, 4.0, 8.0, 16.0, 32.0]:
         out = collocate(
-            args2, kind=2, match=(0, 1, 2), match_velocity=(0, 1, 2), c1=0.0, c2=1.0,
+            args2,
+            kind=2,
+            match=(0, 1, 2),
+            match_velocity=(0, 1, 2),
+            c1=0.0,
+            c2=1.0,
             intervals=50,
             fixed_t_f=t_f,
         )
@@ -244,10 +249,36 @@ def main(argv=None) -> int:
         "load_average_after": list(os.getloadavg()),
     }
     path = _common.write_json("soft_docking_quick" if opts.quick else "soft_docking", payload)
-    print(_common.table(solve_rows, ["case", "anchors", "reached", "rate", "distinct",
-                                     "best_t_f", "best_cost", "best_kind"]))
-    print(_common.table(colloc, ["case", "start", "intervals", "t_f", "cost", "rel_diff_t_f",
-                                 "rel_diff_cost", "observed_order"]))
+    print(
+        _common.table(
+            solve_rows,
+            [
+                "case",
+                "anchors",
+                "reached",
+                "rate",
+                "distinct",
+                "best_t_f",
+                "best_cost",
+                "best_kind",
+            ],
+        )
+    )
+    print(
+        _common.table(
+            colloc,
+            [
+                "case",
+                "start",
+                "intervals",
+                "t_f",
+                "cost",
+                "rel_diff_t_f",
+                "rel_diff_cost",
+                "observed_order",
+            ],
+        )
+    )
     print(_common.table(continuation, ["c", "t_f", "cost", "gap_to_first_order", "result"]))
     print("fit:", fit)
     print(_common.table(pure, ["t_f", "cost", "cost_times_t_f"]))

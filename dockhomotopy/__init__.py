@@ -81,8 +81,8 @@ from ._ocp import EulerLagrange as EulerLagrange
 from ._ocp import EulerPoisson as EulerPoisson
 from ._ocp import FunctionAccelerationLagrangian as FunctionAccelerationLagrangian
 from ._ocp import FunctionLagrangian as FunctionLagrangian
-from ._ocp import Scaling as Scaling
 from ._ocp import PoissonState as PoissonState
+from ._ocp import Scaling as Scaling
 from ._ocp import Shooting as Shooting
 from ._ocp import SoftDockingProblem as SoftDockingProblem
 from ._ocp import SoftUnknowns as SoftUnknowns

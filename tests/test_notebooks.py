@@ -37,6 +37,7 @@ def test_there_are_notebooks():
         "03_beta_sweep.ipynb",
         "04_soft_docking.ipynb",
         "05_orbital_targets.ipynb",
+        "06_soft_docking_accelerations.ipynb",
     } <= names
 
 

@@ -81,8 +81,13 @@ class SpeedAccelerationMix(AbstractAccelerationLagrangian):
     acceleration_weight: float | Array = 1.0
 
     def __check_init__(self):
-        for name, value in (("speed_weight", self.speed_weight), ("acceleration_weight", self.acceleration_weight)):
-            if isinstance(value, int | float) and not (value == value and abs(value) != float("inf")):
+        for name, value in (
+            ("speed_weight", self.speed_weight),
+            ("acceleration_weight", self.acceleration_weight),
+        ):
+            if isinstance(value, int | float) and not (
+                value == value and abs(value) != float("inf")
+            ):
                 raise ValueError(f"SpeedAccelerationMix: {name} must be finite, got {value!r}")
         if isinstance(self.speed_weight, int | float) and self.speed_weight < 0:
             raise ValueError(

@@ -32,7 +32,6 @@ from ._scaling import Scaling, characteristic_scales
 from ._second_order import constrained_hessian, second_order_kind
 from ._shooting import Shooting
 
-
 MULTIPLIER_BOX = 0.1
 POSE_SIGN = 1.0
 VELOCITY_SIGN = 1.0
@@ -430,7 +429,7 @@ class SoftDockingProblem(ShootingProblem):
         return constrained_hessian(cost, constraints, z, jnp.concatenate([u.d, u.e]))
 
     def classify(self, w: Float[Array, " N"], args: PyTree, rtol: float = 1e-7) -> str:
-        """"minimum", "maximum", "saddle" or "degenerate" from the reduced Hessian's
+        """ "minimum", "maximum", "saddle" or "degenerate" from the reduced Hessian's
         eigenvalues. For a φ convex in (q̇, q̈) and free of q, as the mix, each extremal is
         the cheapest motion to its own (q_f, q̇_f, t_f), so "minimum" is a local minimum of
         the docking problem."""

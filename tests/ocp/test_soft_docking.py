@@ -133,6 +133,7 @@ def test_limit_c_to_zero_is_first_order(roots):
     problem, args, w, _ = roots[1]
     scaling = problem.scaling(args)
     costs = [float(problem.cost(w, args))]
+
     def rho(alpha, w_scaled, args_and_logs):
         args_, (log_start, log_end) = args_and_logs
         c = jnp.exp((1 - alpha) * log_start + alpha * log_end)
@@ -141,9 +142,7 @@ def test_limit_c_to_zero_is_first_order(roots):
     for c_start, c_end in ((1.0, 0.1), (0.1, 0.01)):
         # The legs' c in `args`: one compiled tracker serves both.
         logs = (jnp.log(c_start), jnp.log(c_end))
-        res = dh.track(
-            None, scaling.to_scaled(w), (args, logs), homotopy=dh.CustomHomotopy(rho)
-        )
+        res = dh.track(None, scaling.to_scaled(w), (args, logs), homotopy=dh.CustomHomotopy(rho))
         assert bool(res.succeeded), res.result
         w = scaling.from_scaled(res.value)
         assert float(jnp.linalg.norm(with_c(problem, c_end).residual(w, args))) < 1e-8
