@@ -259,8 +259,15 @@ class SoftDockingProblem(ShootingProblem):
         norm = max(float(np.linalg.norm(velocity)), speed)
         qdot = jnp.full((n,), norm / np.sqrt(n))
         cost = max(abs(float(self.lagrangian(c0, qdot, qdot / time, args))), 1e-12)
-        multiplier = cost / (2.0 * speed)
-        head = np.concatenate([np.full(n, length), np.full(n, speed)])
+        # Each coordinate in the unit that moves the end effector by ℓ: ℓ/|Jᵢ(C₀)| (|Jᵢ| its
+        # column's norm in the matched Jacobian, its lever), so an angle on a 10 m link
+        # counts in radians and the base in metres.
+        jac = np.asarray(self.robot.jacobian(c0, args))[list(self.match)]
+        lever = np.maximum(np.linalg.norm(jac, axis=0), 1e-6 * length)
+        head = np.concatenate([length / lever, speed / lever])
+        # The multipliers act on those coordinates through ∇F = J and on the equations
+        # measured in them: twice the lever, hence |J|²_max.
+        multiplier = cost / (2.0 * speed * float(np.max(lever)) ** 2)
         unknowns = np.concatenate(
             [head, np.full(m, multiplier), np.full(mv, multiplier * time), [time]]
         )
