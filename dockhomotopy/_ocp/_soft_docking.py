@@ -33,9 +33,6 @@ from ._second_order import constrained_hessian, second_order_kind
 from ._shooting import Shooting
 
 MULTIPLIER_BOX = 0.1
-POSE_SIGN = 1.0
-VELOCITY_SIGN = 1.0
-TRANSVERSALITY_SIGN = 1.0
 
 
 class SoftUnknowns(NamedTuple):
@@ -55,24 +52,27 @@ class SoftDockingProblem(ShootingProblem):
 
     The robot starts at q(0) = C₀ with velocity q̇(0) = V₀ (at rest by default, as in the
     paper's examples), and must meet the target at a free t_f. The extremals solve the
-    Euler–Poisson equations ([`dockhomotopy.EulerPoisson`][]); shooting parametrises them by
-    q̈(0) and q⃛(0). With p₁ = ∂φ/∂q̇ − d/dt ∂φ/∂q̈, p₂ = ∂φ/∂q̈ and H = p₁·q̇ + p₂·q̈ − φ at
-    t_f, the residual is, in this order (derived in `docs/formulation.md`, "Soft docking
-    with accelerations"):
+    Euler–Poisson equations ([`dockhomotopy.EulerPoisson`][]). The natural conditions at t_f
+    (derived in `docs/formulation.md`, "Soft docking with accelerations") give the momenta
+    p₂ = ∂φ/∂q̈ = Σₖ eₖ ∇_q̇Kₖ and p₁ = ∂φ/∂q̇ − d/dt ∂φ/∂q̈ = Σⱼ dⱼ ∇_qFⱼ + Σₖ eₖ ∇_qKₖ, so
+    the shooting runs **from the end**: the unknowns are w = (q_f, q̇_f, d, e, t_f),
+    2n + m + m_v + 1 of them; the end state (q_f, q̇_f, q̈_f, q⃛_f) follows from them, and the
+    extremal is followed back to t = 0. The residual is, in the order paired with w,
 
-    1. p₂ − Σₖ eₖ ∂Kₖ/∂q̇_f, n equations (paired with q̈(0));
-    2. p₁ − Σⱼ dⱼ ∂Fⱼ/∂q_f − Σₖ eₖ ∂Kₖ/∂q_f, n equations (paired with q⃛(0));
+    1. q(0) − C₀, n equations;
+    2. q̇(0) − V₀, n equations;
     3. the pose conditions F = f(q_f) − r_t(t_f) on `match`, m equations;
     4. Problem 2 only: the velocity conditions K = J(q_f) q̇_f − ṙ_t(t_f) on
        `match_velocity`, m_v equations;
-    5. transversality, −H − Σⱼ dⱼ ∂Fⱼ/∂t_f − Σₖ eₖ ∂Kₖ/∂t_f, 1 equation.
+    5. transversality, −H − Σⱼ dⱼ ∂Fⱼ/∂t_f − Σₖ eₖ ∂Kₖ/∂t_f = 0 with
+       H = p₁·q̇ + p₂·q̈ − φ at t_f, 1 equation.
 
-    The unknowns are w = (q̈(0), q⃛(0), d, e, t_f), 2n + m + m_v + 1 of them. As c₂ → 0 in
-    φ = c₁q̇ᵀq̇ + c₂q̈ᵀq̈, p₂ → 0 and rows 2, 3 and 5 become those of
-    [`dockhomotopy.DockingProblem`][]. Here q̇_f is free of q_f, so the velocity conditions
-    are conditions on the endpoint (no flow-map derivatives as in the first-order Problem 2)
-    and Problem 2 is a genuine optimum: changing the velocity costs ∫ c₂ q̈ᵀq̈ dt > 0. Any
-    m + m_v ≤ 2n + 1 conditions are allowed (the paper's Example 2 with all six).
+    As c₂ → 0 in φ = c₁q̇ᵀq̇ + c₂q̈ᵀq̈, p₂ → 0 and p₁ → ∂φ/∂q̇: the natural conditions and
+    transversality become those of [`dockhomotopy.DockingProblem`][]'s Problem 1. Here q̇_f
+    is free of q_f, so the velocity conditions are conditions on the end point (no flow-map
+    derivatives as in the first-order Problem 2) and Problem 2 is a genuine optimum:
+    changing the velocity costs ∫ c₂ q̈ᵀq̈ dt > 0. Any m + m_v ≤ 2n + 1 conditions are
+    allowed (the paper's Example 2 with all six).
 
     **Fields:**
 
@@ -374,9 +374,8 @@ class SoftDockingProblem(ShootingProblem):
             [
                 first.q - self.initial_configuration(args),
                 first.qdot - self.initial_velocity(args),
-                POSE_SIGN * values[: len(self.match)],
-                VELOCITY_SIGN * values[len(self.match) :],
-                jnp.reshape(TRANSVERSALITY_SIGN * (-hamiltonian - g_t), (1,)),
+                values,
+                jnp.reshape(-hamiltonian - g_t, (1,)),
             ]
         )
         return jnp.where(ok, out, jnp.nan)

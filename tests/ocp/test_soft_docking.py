@@ -128,37 +128,40 @@ def test_problem2_is_a_genuine_optimum(roots):
 @pytest.mark.slow
 def test_limit_c_to_zero_is_first_order(roots):
     # As c → 0 the boundary layers' cost vanishes like √c: tracked in c (a CustomHomotopy,
-    # c = c_start^(1−α) c_end^α), Problem 1's cost on Example 2's target falls towards the
-    # first-order (straight-line) optimum of the same target.
+    # c = 100^(−α), from the root at c = 1 to c = 0.01), Problem 1's cost on Example 2's
+    # target falls along the whole curve towards the first-order (straight-line) optimum of
+    # the same target.
     problem, args, w, _ = roots[1]
     scaling = problem.scaling(args)
-    costs = [float(problem.cost(w, args))]
 
-    def rho(alpha, w_scaled, args_and_logs):
-        args_, (log_start, log_end) = args_and_logs
-        c = jnp.exp((1 - alpha) * log_start + alpha * log_end)
-        return scaling.scaled_residual(with_c(problem, c), w_scaled, args_)
+    def c_of(alpha):
+        return jnp.exp(-alpha * jnp.log(100.0))
 
-    for c_start, c_end in ((1.0, 0.1), (0.1, 0.01)):
-        # The legs' c in `args`: one compiled tracker serves both.
-        logs = (jnp.log(c_start), jnp.log(c_end))
-        res = dh.track(None, scaling.to_scaled(w), (args, logs), homotopy=dh.CustomHomotopy(rho))
-        assert bool(res.succeeded), res.result
-        w = scaling.from_scaled(res.value)
-        assert float(jnp.linalg.norm(with_c(problem, c_end).residual(w, args))) < 1e-8
-        costs.append(float(with_c(problem, c_end).cost(w, args)))
+    def rho(alpha, w_scaled, args_):
+        return scaling.scaled_residual(with_c(problem, c_of(alpha)), w_scaled, args_)
+
+    res = dh.track(
+        None, scaling.to_scaled(w), args, homotopy=dh.CustomHomotopy(rho), options={"record": 64}
+    )
+    assert bool(res.succeeded), res.result
+    w_end = scaling.from_scaled(res.value)
+    assert float(jnp.linalg.norm(with_c(problem, 0.01).residual(w_end, args))) < 1e-8
+    count = int(res.curve.count)
+    alphas = np.asarray(res.curve.alpha[:count])
+    ws = scaling.from_scaled(res.curve.w[:count])
+    costs = np.array([float(with_c(problem, c_of(a)).cost(w_, args)) for a, w_ in zip(alphas, ws)])
+    assert np.all(np.diff(alphas) > 0)  # a natural-parameter curve: c falls monotonically
     first = problem.first_order_analogue()
-    u = problem.split(w)
+    u = problem.split(w_end)
     # The first-order root near the soft one: Newton from its straight line.
-    w_fo = first.join(u.q_f / u.t_f, jnp.zeros(3), jnp.zeros(0), u.t_f)
-    w_fo = _newton(first, args, w_fo)
+    w_fo = _newton(first, args, first.join(u.q_f / u.t_f, jnp.zeros(3), jnp.zeros(0), u.t_f))
     assert float(jnp.linalg.norm(first.residual(w_fo, args))) < 1e-9
-    gaps = np.array(costs) - float(first.cost(w_fo, args))
+    gaps = costs - float(first.cost(w_fo, args))
     assert np.all(gaps > 0) and np.all(np.diff(gaps) < 0), gaps
-    # gap ≈ a√c + b c: the tenfold step from 0.1 to 0.01 divides it by a little more than
-    # √10 = 3.16 (measured 4.15, from 1 to 0.1 by 6.9); a gap that did not vanish as c → 0
-    # would divide by about 1, one that vanished like c by 10.
-    assert 3.0 < gaps[1] / gaps[2] < 6.0, gaps
+    # gap ≈ a√c + b c: from c = 1 to 0.01 it falls by 29 (measured); a gap that did not
+    # vanish would fall by about 1, one like √c by 10, one like c by 100.
+    end_gap = float(with_c(problem, 0.01).cost(w_end, args)) - float(first.cost(w_fo, args))
+    assert 10.0 < gaps[0] / end_gap < 60.0, (gaps[0], end_gap)
 
 
 def test_bad_input_is_a_clear_value_error():
