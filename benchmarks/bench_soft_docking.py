@@ -205,15 +205,21 @@ def main(argv=None) -> int:
     good = [r for r in continuation if r["result"] in ("solve", "successful")]
     fit = None
     if len(good) >= 3:
+        # The gap's law: gap = a√c + b c with L₀ the first-order optimum (its residual says
+        # how well √c describes it), and L₀ free from the three smallest c.
         c = np.array([r["c"] for r in good])
-        basis = np.stack([np.ones_like(c), np.sqrt(c), c], axis=1)
-        coef, *_ = np.linalg.lstsq(basis, np.array([r["cost"] for r in good]), rcond=None)
+        cost = np.array([r["cost"] for r in good])
+        basis = np.stack([np.sqrt(c), c], axis=1)
+        coef, residual, *_ = np.linalg.lstsq(basis, cost - limit, rcond=None)
+        free = np.linalg.solve(np.stack([np.ones(3), np.sqrt(c[-3:]), c[-3:]], axis=1), cost[-3:])
         fit = {
-            "L0": float(coef[0]),
-            "a_sqrt_c": float(coef[1]),
-            "b_c": float(coef[2]),
+            "c_fitted": c.tolist(),
+            "a_sqrt_c": float(coef[0]),
+            "b_c": float(coef[1]),
+            "rms_residual": float(np.sqrt(residual[0] / c.size)) if residual.size else 0.0,
+            "L0_from_three_smallest_c": float(free[0]),
             "first_order_optimum": limit,
-            "rel_diff_L0": abs(float(coef[0]) - limit) / limit,
+            "rel_diff_L0": abs(float(free[0]) - limit) / limit,
         }
 
     _, args2 = dh.soft_docking_example(1.0, 2, 2)
