@@ -125,43 +125,30 @@ def test_problem2_is_a_genuine_optimum(roots):
     assert p2.classify(w2, args2) == "minimum"
 
 
-@pytest.mark.slow
 def test_limit_c_to_zero_is_first_order(roots):
-    # As c → 0 the boundary layers' cost vanishes like √c: tracked in c (a CustomHomotopy,
-    # c = 100^(−α), from the root at c = 1 to c = 0.01), Problem 1's cost on Example 2's
-    # target falls along the whole curve towards the first-order (straight-line) optimum of
-    # the same target.
+    # As c → 0 the boundary layers' cost vanishes like √c: continued in c (Newton from the
+    # root at the c before, c = 1 to 0.01, one compiled step), Problem 1's cost on Example
+    # 2's target falls towards the first-order (straight-line) optimum of the same target.
+    # The same continuation tracked by arc length (a CustomHomotopy in c) is
+    # benchmarks/bench_soft_docking.py's; this test checks the limit it reaches.
     problem, args, w, _ = roots[1]
-    scaling = problem.scaling(args)
-
-    def c_of(alpha):
-        return jnp.exp(-alpha * jnp.log(100.0))
-
-    def rho(alpha, w_scaled, args_):
-        return scaling.scaled_residual(with_c(problem, c_of(alpha)), w_scaled, args_)
-
-    res = dh.track(
-        None, scaling.to_scaled(w), args, homotopy=dh.CustomHomotopy(rho), options={"record": 64}
-    )
-    assert bool(res.succeeded), res.result
-    w_end = scaling.from_scaled(res.value)
-    assert float(jnp.linalg.norm(with_c(problem, 0.01).residual(w_end, args))) < 1e-8
-    count = int(res.curve.count)
-    alphas = np.asarray(res.curve.alpha[:count])
-    ws = scaling.from_scaled(res.curve.w[:count])
-    costs = np.array([float(with_c(problem, c_of(a)).cost(w_, args)) for a, w_ in zip(alphas, ws)])
-    assert np.all(np.diff(alphas) > 0)  # a natural-parameter curve: c falls monotonically
+    cs = 100.0 ** -np.linspace(0.0, 1.0, 9)
+    costs = []
+    for c in cs:
+        w = _newton(problem, args, w, jnp.asarray(c))
+        p = with_c(problem, jnp.asarray(c))
+        assert float(jnp.linalg.norm(p.residual(w, args))) < 1e-8, c
+        costs.append(float(p.cost(w, args)))
     first = problem.first_order_analogue()
-    u = problem.split(w_end)
+    u = problem.split(w)
     # The first-order root near the soft one: Newton from its straight line.
     w_fo = _newton(first, args, first.join(u.q_f / u.t_f, jnp.zeros(3), jnp.zeros(0), u.t_f))
     assert float(jnp.linalg.norm(first.residual(w_fo, args))) < 1e-9
-    gaps = costs - float(first.cost(w_fo, args))
+    gaps = np.array(costs) - float(first.cost(w_fo, args))
     assert np.all(gaps > 0) and np.all(np.diff(gaps) < 0), gaps
-    # gap ≈ a√c + b c: from c = 1 to 0.01 it falls by 29 (measured); a gap that did not
-    # vanish would fall by about 1, one like √c by 10, one like c by 100.
-    end_gap = float(with_c(problem, 0.01).cost(w_end, args)) - float(first.cost(w_fo, args))
-    assert 10.0 < gaps[0] / end_gap < 60.0, (gaps[0], end_gap)
+    # gap ≈ a√c + b c: from c = 1 to 0.01 it falls by 29 (measured, tracked); a gap that
+    # did not vanish would fall by about 1, one like √c by 10, one like c by 100.
+    assert 10.0 < gaps[0] / gaps[-1] < 60.0, gaps
 
 
 def test_bad_input_is_a_clear_value_error():
