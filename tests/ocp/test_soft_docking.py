@@ -125,6 +125,7 @@ def test_problem2_is_a_genuine_optimum(roots):
     assert p2.classify(w2, args2) == "minimum"
 
 
+@pytest.mark.slow
 def test_limit_c_to_zero_is_first_order(roots):
     # As c → 0 the boundary layers' cost vanishes like √c: continued in c (Newton from the
     # root at the c before, c = 1 to 0.01, one compiled step), Problem 1's cost on Example
