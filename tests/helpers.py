@@ -7,13 +7,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# The output schema the docs publish (docs/schema.json).
 # The xdist group (`--dist loadgroup`) of the tests that track Example 3 as `reproduce
 # --quick --anchors 8` does (tests/test_cli.py, tests/test_problem2.py, notebook 04): on one
 # worker, one after the other, they compile its programs once and then read them from the
 # persistent compile cache, where on two workers at once both would compile them.
 EXAMPLE3_PROGRAMS = "example3_programs"
 
+# The output schema the docs publish (docs/schema.json).
 OUTPUT_SCHEMA = Path(__file__).resolve().parents[1] / "docs" / "schema.json"
 
 

@@ -118,7 +118,9 @@ def test_bounded_curve_on_example3_stays_bounded_and_ends_verified(example3):
     key = jax.random.PRNGKey(0)
     report = dh.solve(problem, args, num_anchors=8, key=key, solver=RECORDED, classify=False)
     assert report.homotopy == "bounded" and report.scaling is not None
-    assert report.reached >= 1
+    assert report.reached >= 1 and report.reached + report.at_bound == 8
+    codes = set(report.track.result_names())
+    assert codes <= {"successful", "at_bound"}
     plan = _plan(problem, args, "auto", "auto", None)
     curve = report.track.curve
     for lane in range(8):
