@@ -113,6 +113,8 @@ def land_on_one(
     # once): chord corrections at y = z, then Newton's steps at y = (1, w), where the
     # map's Jacobian less its alpha column is F's.
     one = jnp.ones((1,), current.y.dtype)
+    # Where the chord iterations are over: Newton's steps, unless there are none to take.
+    after_chords = jnp.where(max_iters > 0, _NEWTON, _DONE)
 
     def chords_go_on(i, z):
         return (i < chord_iters) & (jnp.abs(z[0] - 1) > atol)
@@ -133,7 +135,6 @@ def land_on_one(
         chords = c.chords + chord_done
         more = chords_go_on(chords, z)
         z_next, t_next = _alpha_one_with_tangent(lo, hi)
-        newton_next = jnp.where(max_iters > 0, _NEWTON, _DONE)
         # A Newton step on F(w) = rho(1, w), alpha held at exactly 1.
         dw, _ = linear_solver.newton_step(jac[:, 1:], r)
         w_new = c.w - dw
@@ -144,7 +145,7 @@ def land_on_one(
         in_chord, in_newton = c.phase == _CHORD, c.phase == _NEWTON
         phase = jnp.where(
             in_chord,
-            jnp.where(chord_done, jnp.where(more, _CHORD, newton_next), _CHORD),
+            jnp.where(chord_done, jnp.where(more, _CHORD, after_chords), _CHORD),
             jnp.where(in_newton & ~newton_over, _NEWTON, _DONE),
         )
         restart = chord_done & more
@@ -167,8 +168,7 @@ def land_on_one(
 
     z0, t0 = _alpha_one_with_tangent(previous, current)
     chord_first = chords_go_on(jnp.zeros((), jnp.int32), current.y)
-    newton_first = jnp.where(max_iters > 0, _NEWTON, _DONE)
-    phase0 = jnp.where(crossed, jnp.where(chord_first, _CHORD, newton_first), _DONE)
+    phase0 = jnp.where(crossed, jnp.where(chord_first, _CHORD, after_chords), _DONE)
     init = _EndGame(
         phase=phase0.astype(jnp.int32),
         chords=jnp.zeros((), jnp.int32),
