@@ -67,6 +67,32 @@ def _check_indices(name: str, indices, num_outputs: int, what: str) -> tuple[int
     return indices
 
 
+def _check_conditions(
+    name: str, kind, match, match_velocity, num_outputs: int
+) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    # The terminal conditions of Problem `kind` (1: pose, 2: pose and velocity), checked:
+    # `(match, match_velocity)` as index tuples; match defaults to every output and, for
+    # Problem 2, match_velocity to match. `name` is "Class (Problem k)".
+    if kind not in (1, 2):
+        raise ValueError(f"{name.split(' ')[0]}: kind must be 1 or 2, got {kind!r}.")
+    if match is None:
+        match = tuple(range(num_outputs))
+    match = _check_indices(name, match, num_outputs, "match")
+    if kind == 1:
+        if match_velocity:
+            raise ValueError(
+                f"{name}: match_velocity={match_velocity} given, but velocity "
+                "conditions belong to Problem 2 (kind=2)."
+            )
+        match_velocity = ()
+    elif match_velocity is None:
+        match_velocity = match
+    match_velocity = _check_indices(name, match_velocity, num_outputs, "match_velocity")
+    if not match:
+        raise ValueError(f"{name}: at least one pose component must be matched.")
+    return match, match_velocity
+
+
 def _rows(x: Array, indices: tuple[int, ...]) -> Array:
     # x[indices] for static indices, by slicing: an integer-array index becomes a gather,
     # which XLA's CPU backend fused with its neighbours into the slowest kernel of the
@@ -245,26 +271,11 @@ class DockingProblem(ShootingProblem):
         initial_key: str = "C0",
     ):
         name = f"DockingProblem (Problem {kind})"
-        if kind not in (1, 2):
-            raise ValueError(f"DockingProblem: kind must be 1 or 2, got {kind!r}.")
-        num_outputs = robot.num_outputs
         n = robot.num_coordinates
-        if match is None:
-            match = tuple(range(num_outputs))
-        match = _check_indices(name, match, num_outputs, "match")
-        if kind == 1:
-            if match_velocity:
-                raise ValueError(
-                    f"{name}: match_velocity={match_velocity} given, but velocity "
-                    "conditions belong to Problem 2 (kind=2)."
-                )
-            match_velocity = ()
-        elif match_velocity is None:
-            match_velocity = match
-        match_velocity = _check_indices(name, match_velocity, num_outputs, "match_velocity")
+        match, match_velocity = _check_conditions(
+            name, kind, match, match_velocity, robot.num_outputs
+        )
         m, mv = len(match), len(match_velocity)
-        if m == 0:
-            raise ValueError(f"{name}: at least one pose component must be matched.")
         if kind == 1 and m > n + 1:
             raise ValueError(
                 f"{name}: m = {m} terminal conditions exceed n + 1 = {n + 1} "

@@ -24,7 +24,7 @@ from ._problem import (
     Endpoint,
     ShootingProblem,
     Trajectory,
-    _check_indices,
+    _check_conditions,
     pose_conditions,
     velocity_conditions,
 )
@@ -112,20 +112,10 @@ class SoftDockingProblem(ShootingProblem):
         initial_velocity_key: str = "C0dot",
     ):
         name = f"SoftDockingProblem (Problem {kind})"
-        if kind not in (1, 2):
-            raise ValueError(f"SoftDockingProblem: kind must be 1 or 2, got {kind!r}.")
-        num_outputs, n = robot.num_outputs, robot.num_coordinates
-        match = tuple(range(num_outputs)) if match is None else match
-        match = _check_indices(name, match, num_outputs, "match")
-        if kind == 1 and match_velocity:
-            raise ValueError(
-                f"{name}: match_velocity={match_velocity} given, but velocity conditions "
-                "belong to Problem 2 (kind=2)."
-            )
-        match_velocity = () if kind == 1 else (match if match_velocity is None else match_velocity)
-        match_velocity = _check_indices(name, match_velocity, num_outputs, "match_velocity")
-        if not match:
-            raise ValueError(f"{name}: at least one pose component must be matched.")
+        n = robot.num_coordinates
+        match, match_velocity = _check_conditions(
+            name, kind, match, match_velocity, robot.num_outputs
+        )
         if len(match) + len(match_velocity) > 2 * n + 1:
             raise ValueError(
                 f"{name}: {len(match) + len(match_velocity)} conditions exceed 2n + 1 = "
