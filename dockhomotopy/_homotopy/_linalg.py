@@ -7,13 +7,14 @@ a square system.
 
 Three solvers. `GaussJordan` and `LU` both eliminate the square augmented matrix
 [A; t_ref^T] with partial pivoting: `GaussJordan` by Gauss-Jordan elimination written out in
-jax.numpy (unrolled, so for small systems, and without any LAPACK call), `LU` with LAPACK's
-getrf/getrs. `QR` is HOMPACK's: a QR of A^T. All give the same exact quantities: the tangent
-solves [A; t_ref^T] x = e_{n+1}, and the min-norm step is any solution of A dz = r with its
-component along the null vector t removed. `AutoLinearSolver` (the default) takes
-`GaussJordan` up to `GAUSS_MAX_SIZE` unknowns and `LU` above. The square Newton steps of
-`LU` and `QR` are lineax's `LU` and `QR` solves; the augmented systems need the pivots and
-the sign of the determinant, which lineax's solvers do not return.
+jax.numpy (one loop over the columns, for small systems, without any LAPACK call), `LU`
+with LAPACK's getrf/getrs. `QR` is HOMPACK's: a QR of A^T. All give the same exact
+quantities: the tangent solves [A; t_ref^T] x = e_{n+1}, and the min-norm step is any
+solution of A dz = r with its component along the null vector t removed.
+`AutoLinearSolver` (the default) takes `GaussJordan` up to `GAUSS_MAX_SIZE` unknowns and
+`LU` above. The square Newton steps of `LU` and `QR` are lineax's `LU` and `QR` solves; the
+augmented systems need the pivots and the sign of the determinant, which lineax's solvers
+do not return.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import lineax as lx
@@ -38,13 +40,12 @@ class NewtonTangent(eqx.Module):
     orientation: Float[Array, ""]
 
 
-def _parity(order) -> Float[Array, ""]:
-    # The sign (+1 or -1) of the permutation listing the rows `order` (a list of integer
-    # scalars of static length), by counting inversions.
-    inversions = jnp.zeros((), jnp.int32)
-    for i in range(len(order)):
-        for j in range(i + 1, len(order)):
-            inversions = inversions + (order[i] > order[j]).astype(jnp.int32)
+def _parity(order: Array) -> Float[Array, ""]:
+    # The sign (+1 or -1) of the permutation listing the rows `order`, by counting
+    # inversions (pairs i < j with order[i] > order[j]).
+    index = jnp.arange(order.shape[0])
+    pairs = (index[:, None] < index[None, :]) & (order[:, None] > order[None, :])
+    inversions = jnp.sum(pairs.astype(jnp.int32))
     return 1.0 - 2.0 * (inversions % 2).astype(jnp.float64)
 
 
@@ -74,10 +75,10 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
     """Solves m x = b by Gauss-Jordan elimination with partial pivoting, written out in
     jax.numpy (no LAPACK call). Rows are never swapped: step k takes the largest unused
     pivot in column k (the first, on ties) and eliminates column k from every other row,
-    used or not, so that no triangular solve is left at the end; the columns already
-    eliminated are dropped as it goes. Its forward error is that of LU with partial
-    pivoting (what a Newton step needs); its residual ||m x - b|| can be larger by up to
-    the condition number (Peters & Wilkinson, 1975).
+    used or not, so that no triangular solve is left at the end (one loop over the
+    columns; a column once eliminated is never read again). Its forward error is that of
+    LU with partial pivoting (what a Newton step needs); its residual ||m x - b|| can be
+    larger by up to the condition number (Peters & Wilkinson, 1975).
 
     **Returns:** `(x, rcond)` as for `lu_solve`.
     """
@@ -87,30 +88,38 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
 
 def _gauss_jordan(m, b):
     # `gauss_solve`, returning the pivots (column by column) instead of their ratio, and the
-    # parity of the pivot rows' order (det m = parity * prod(pivots)).
+    # parity of the pivot rows' order (det m = parity * prod(pivots)). One `fori_loop` over
+    # the columns, so that each call site compiles to one loop body whatever the size: step
+    # k updates every column of the augmented matrix, and the columns before k are never
+    # read again, so the columns that are read get exactly the arithmetic of an elimination
+    # that drops each column once it is done (the same values, bit for bit).
     size = m.shape[0]
-    rest = jnp.concatenate([m, b], axis=1)  # columns k.. of the augmented matrix
     rows = jnp.arange(size)
-    free = jnp.ones((size,), jnp.bool_)  # rows not yet used as a pivot
-    chosen, pivots = [], []
-    for _ in range(size):
-        col = rest[:, 0]
-        first = jnp.argmax(jnp.where(free, jnp.abs(col), -1.0))
-        prow = rest[first]
-        pivot = prow[0]
+
+    def eliminate(k, carry):
+        aug, free, chosen, pivots = carry
+        col = aug[:, k]
+        first = jnp.argmax(jnp.where(free, jnp.abs(col), -1.0)).astype(chosen.dtype)
+        prow = aug[first]
+        pivot = prow[k]
         others = rows != first
-        free = free & others
         factor = jnp.where(others, col / jnp.where(pivot == 0, 1.0, pivot), 0.0)
-        rest = rest[:, 1:] - factor[:, None] * prow[None, 1:]
-        chosen.append(first)
-        pivots.append(pivot)
-    pivots = jnp.stack(pivots)
-    x = rest[jnp.stack(chosen)] / pivots[:, None]
+        aug = aug - factor[:, None] * prow[None, :]
+        return aug, free & others, chosen.at[k].set(first), pivots.at[k].set(pivot)
+
+    start = (
+        jnp.concatenate([m, b], axis=1),
+        jnp.ones((size,), jnp.bool_),  # rows not yet used as a pivot
+        jnp.zeros((size,), rows.dtype),
+        jnp.zeros((size,), m.dtype),
+    )
+    aug, _, chosen, pivots = jax.lax.fori_loop(0, size, eliminate, start)
+    x = aug[chosen, size:] / pivots[:, None]
     return x, pivots, _parity(chosen)
 
 
-# Largest system `AutoLinearSolver` eliminates with `GaussJordan` by default (unrolled:
-# compile time grows with it).
+# Largest system `AutoLinearSolver` eliminates with `GaussJordan` by default (its work
+# grows as size^3 per lane, LAPACK's blocked LU's more slowly).
 GAUSS_MAX_SIZE = 24
 
 
@@ -211,8 +220,9 @@ class AbstractLinearSolver(eqx.Module):
 
 
 class GaussJordan(AbstractLinearSolver):
-    """Gauss-Jordan elimination with partial pivoting, written out in jax.numpy and unrolled
-    (see `gauss_solve`): for small systems, and the only solver without a LAPACK call."""
+    """Gauss-Jordan elimination with partial pivoting, written out in jax.numpy as one loop
+    over the columns (see `gauss_solve`): for small systems, and the only solver without a
+    LAPACK call."""
 
     def newton_and_tangent(self, jac, r, t_ref):
         return _newton_tangent_elimination(jac, r, t_ref, _gauss_jordan)
@@ -259,7 +269,7 @@ class AutoLinearSolver(AbstractLinearSolver):
     **Arguments:**
 
     - `gauss_max_size`: the largest system eliminated by `GaussJordan` (default
-        `GAUSS_MAX_SIZE`; its unrolled elimination compiles in time growing with the size).
+        `GAUSS_MAX_SIZE`).
     """
 
     gauss_max_size: int = eqx.field(static=True, default=GAUSS_MAX_SIZE)

@@ -103,3 +103,21 @@ def test_orientation_is_the_sign_of_the_augmented_determinant(method):
         assert float(flipped.orientation) == -float(
             method.newton_and_tangent(jac, r, t_ref).orientation
         )
+
+
+def test_gauss_jordan_compiles_to_one_loop_whatever_the_size():
+    # The elimination is a loop over the columns, not written out once per column: its
+    # program (before XLA's optimisations) has the same size for 4 and for 20 unknowns, and
+    # still solves both.
+    def size_of(n):
+        m = jax.ShapeDtypeStruct((n, n), jnp.float64)
+        b = jax.ShapeDtypeStruct((n, 2), jnp.float64)
+        return len(jax.jit(gauss_solve).lower(m, b).as_text().splitlines())
+
+    assert abs(size_of(20) - size_of(4)) <= 4
+    for n in (4, 20):
+        m = jax.random.normal(jax.random.PRNGKey(n), (n, n))
+        b = jax.random.normal(jax.random.PRNGKey(n + 1), (n, 2))
+        x, rcond = jax.jit(gauss_solve)(m, b)
+        np.testing.assert_allclose(np.asarray(m @ x), np.asarray(b), atol=1e-10)
+        assert 0 < float(rcond) <= 1
