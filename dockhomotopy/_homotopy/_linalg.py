@@ -7,14 +7,17 @@ a square system.
 
 Three solvers. `GaussJordan` and `LU` both eliminate the square augmented matrix
 [A; t_ref^T] with partial pivoting: `GaussJordan` by Gauss-Jordan elimination written out in
-jax.numpy (one loop over the columns, for small systems, without any LAPACK call), `LU`
-with LAPACK's getrf/getrs. `QR` is HOMPACK's: a QR of A^T. All give the same exact
-quantities: the tangent solves [A; t_ref^T] x = e_{n+1}, and the min-norm step is any
-solution of A dz = r with its component along the null vector t removed.
-`AutoLinearSolver` (the default) takes `GaussJordan` up to `GAUSS_MAX_SIZE` unknowns and
-`LU` above. The square Newton steps of `LU` and `QR` are lineax's `LU` and `QR` solves; the
-augmented systems need the pivots and the sign of the determinant, which lineax's solvers
-do not return.
+jax.numpy (for small systems, without any LAPACK call), `LU` with LAPACK's getrf/getrs.
+`QR` is HOMPACK's: a QR of A^T. All give the same exact quantities: the tangent solves
+[A; t_ref^T] x = e_{n+1}, and the min-norm step is any solution of A dz = r with its
+component along the null vector t removed. `AutoLinearSolver` (the default) takes
+`GaussJordan` up to `GAUSS_MAX_SIZE` unknowns and `LU` above. The square Newton steps of
+`LU` and `QR` are lineax's `LU` and `QR` solves; the augmented systems need the pivots and
+the sign of the determinant, which lineax's solvers do not return.
+
+`compact()` gives the variant a tracker uses where it calls a solver only a few times per
+path (the start and the end game): there `GaussJordan` is one loop over the columns, which
+compiles small, instead of written out column by column, which runs fast.
 """
 
 from __future__ import annotations
@@ -75,10 +78,10 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
     """Solves m x = b by Gauss-Jordan elimination with partial pivoting, written out in
     jax.numpy (no LAPACK call). Rows are never swapped: step k takes the largest unused
     pivot in column k (the first, on ties) and eliminates column k from every other row,
-    used or not, so that no triangular solve is left at the end (one loop over the
-    columns; a column once eliminated is never read again). Its forward error is that of
-    LU with partial pivoting (what a Newton step needs); its residual ||m x - b|| can be
-    larger by up to the condition number (Peters & Wilkinson, 1975).
+    used or not, so that no triangular solve is left at the end; the columns already
+    eliminated are dropped as it goes. Its forward error is that of LU with partial
+    pivoting (what a Newton step needs); its residual ||m x - b|| can be larger by up to
+    the condition number (Peters & Wilkinson, 1975).
 
     **Returns:** `(x, rcond)` as for `lu_solve`.
     """
@@ -88,11 +91,35 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
 
 def _gauss_jordan(m, b):
     # `gauss_solve`, returning the pivots (column by column) instead of their ratio, and the
-    # parity of the pivot rows' order (det m = parity * prod(pivots)). One `fori_loop` over
-    # the columns, so that each call site compiles to one loop body whatever the size: step
-    # k updates every column of the augmented matrix, and the columns before k are never
-    # read again, so the columns that are read get exactly the arithmetic of an elimination
-    # that drops each column once it is done (the same values, bit for bit).
+    # parity of the pivot rows' order (det m = parity * prod(pivots)). Written out column by
+    # column: fast to run, and compiled to a program that grows with the size.
+    size = m.shape[0]
+    rest = jnp.concatenate([m, b], axis=1)  # columns k.. of the augmented matrix
+    rows = jnp.arange(size)
+    free = jnp.ones((size,), jnp.bool_)  # rows not yet used as a pivot
+    chosen, pivots = [], []
+    for _ in range(size):
+        col = rest[:, 0]
+        first = jnp.argmax(jnp.where(free, jnp.abs(col), -1.0))
+        prow = rest[first]
+        pivot = prow[0]
+        others = rows != first
+        free = free & others
+        factor = jnp.where(others, col / jnp.where(pivot == 0, 1.0, pivot), 0.0)
+        rest = rest[:, 1:] - factor[:, None] * prow[None, 1:]
+        chosen.append(first)
+        pivots.append(pivot)
+    pivots = jnp.stack(pivots)
+    x = rest[jnp.stack(chosen)] / pivots[:, None]
+    return x, pivots, _parity(jnp.stack(chosen))
+
+
+def _gauss_jordan_loop(m, b):
+    # `_gauss_jordan` as one `fori_loop` over the columns: each call site compiles to one
+    # loop body whatever the size, and runs slower (a loop trip per column). Step k updates
+    # every column of the augmented matrix; the columns before k are never read again, so
+    # the columns that are read get the arithmetic of `_gauss_jordan` (the same values, bit
+    # for bit, in a test).
     size = m.shape[0]
     rows = jnp.arange(size)
 
@@ -218,18 +245,39 @@ class AbstractLinearSolver(eqx.Module):
         del size
         return self
 
+    def compact(self) -> AbstractLinearSolver:
+        """The same solver (the same values, bit for bit) compiled to a smaller program that
+        may run slower: for the call sites that run a few times per path. Itself unless a
+        subclass has such a variant."""
+        return self
+
 
 class GaussJordan(AbstractLinearSolver):
-    """Gauss-Jordan elimination with partial pivoting, written out in jax.numpy as one loop
-    over the columns (see `gauss_solve`): for small systems, and the only solver without a
-    LAPACK call."""
+    """Gauss-Jordan elimination with partial pivoting in jax.numpy (see `gauss_solve`): for
+    small systems, and the only solver without a LAPACK call.
+
+    **Arguments:**
+
+    - `loop`: False (the default) writes the elimination out column by column, which runs
+        fastest and compiles to a program that grows with the size; True runs it as one
+        `fori_loop` over the columns, with the same values bit for bit, a program of one
+        column's size, and a loop trip per column. `compact()` is the loop.
+    """
+
+    loop: bool = eqx.field(static=True, default=False)
+
+    def _eliminate(self, m, b):
+        return (_gauss_jordan_loop if self.loop else _gauss_jordan)(m, b)
 
     def newton_and_tangent(self, jac, r, t_ref):
-        return _newton_tangent_elimination(jac, r, t_ref, _gauss_jordan)
+        return _newton_tangent_elimination(jac, r, t_ref, self._eliminate)
 
     def newton_step(self, jac, r):
-        x, pivots, _ = _gauss_jordan(jac, r[:, None])
+        x, pivots, _ = self._eliminate(jac, r[:, None])
         return x[:, 0], _pivot_ratio(pivots)
+
+    def compact(self):
+        return GaussJordan(loop=True)
 
     def uses_lapack(self, size):
         return False
@@ -270,12 +318,17 @@ class AutoLinearSolver(AbstractLinearSolver):
 
     - `gauss_max_size`: the largest system eliminated by `GaussJordan` (default
         `GAUSS_MAX_SIZE`).
+    - `loop`: that `GaussJordan`'s `loop` (see there); `compact()` sets it.
     """
 
     gauss_max_size: int = eqx.field(static=True, default=GAUSS_MAX_SIZE)
+    loop: bool = eqx.field(static=True, default=False)
 
     def resolve(self, size):
-        return GaussJordan() if size <= self.gauss_max_size else LU()
+        return GaussJordan(loop=self.loop) if size <= self.gauss_max_size else LU()
+
+    def compact(self):
+        return AutoLinearSolver(self.gauss_max_size, loop=True)
 
     def newton_and_tangent(self, jac, r, t_ref):
         return self.resolve(jac.shape[1]).newton_and_tangent(jac, r, t_ref)

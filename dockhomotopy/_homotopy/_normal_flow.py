@@ -303,11 +303,14 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
         y = jnp.concatenate([jnp.zeros((1,), dtype), a])
         e_alpha = jnp.zeros((n1,), dtype).at[0].set(1.0)
         r, jac = homotopy.value_and_jacobian(y, a, args)
-        nt = self.linear_solver.newton_and_tangent(jac, r, e_alpha)
+        # The start and the end game solve a few systems per path: the solver's compact
+        # variant (same values, a smaller program); the step's corrector runs the fast one.
+        linear_solver = self.linear_solver.compact()
+        nt = linear_solver.newton_and_tangent(jac, r, e_alpha)
         # Again along the tangent just found: the rank test of an augmented matrix whose
         # reference row is nearly in the Jacobian's row space (e_alpha, when F(a) is large)
         # would report that, not the Jacobian's rank.
-        nt = self.linear_solver.newton_and_tangent(jac, r, nt.tangent)
+        nt = linear_solver.newton_and_tangent(jac, r, nt.tangent)
         finite = jnp.all(jnp.isfinite(jac)) & jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(y))
         singular = ~(nt.rcond >= self.rank_tol)
         result = RESULTS.where(
@@ -528,7 +531,7 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
             atol=self.answer_atol,
             max_iters=self.endgame_iters * jnp.where(again, 2, 1),
             chord_iters=self.endgame_chords + jnp.where(again, RETRY_CHORDS, 0),
-            linear_solver=self.linear_solver,
+            linear_solver=self.linear_solver.compact(),
         )
 
     def landing_shape(self, homotopy, a, args, state: NormalFlowState) -> Landing:

@@ -105,19 +105,42 @@ def test_orientation_is_the_sign_of_the_augmented_determinant(method):
         )
 
 
-def test_gauss_jordan_compiles_to_one_loop_whatever_the_size():
-    # The elimination is a loop over the columns, not written out once per column: its
-    # program (before XLA's optimisations) has the same size for 4 and for 20 unknowns, and
-    # still solves both.
-    def size_of(n):
-        m = jax.ShapeDtypeStruct((n, n), jnp.float64)
-        b = jax.ShapeDtypeStruct((n, 2), jnp.float64)
-        return len(jax.jit(gauss_solve).lower(m, b).as_text().splitlines())
+def _both_systems(solver, jacs, rs):
+    # The square Newton step and the augmented (Newton and tangent) system, batched.
+    t_ref = jnp.ones((jacs.shape[2],), jnp.float64)
+    square = jax.jit(jax.vmap(solver.newton_step))(jacs[:, :, :-1], rs)
+    augmented = jax.jit(jax.vmap(lambda j, r: solver.newton_and_tangent(j, r, t_ref)))(jacs, rs)
+    return jax.tree_util.tree_leaves((square, augmented))
 
-    assert abs(size_of(20) - size_of(4)) <= 4
+
+@pytest.mark.parametrize("n", [3, 10])
+def test_the_gauss_jordan_loop_is_the_written_out_elimination_bit_for_bit(n):
+    # GaussJordan(loop=True), what the tracker's start and end game use, gives the values
+    # of the written-out elimination exactly: on random, singular (a zero matrix, a zero
+    # column) and non-finite matrices, under vmap and jit, for both of its systems.
+    written, loop = GaussJordan(), GaussJordan(loop=True)
+    assert written.compact() == loop and AutoLinearSolver().compact().resolve(9) == loop
+    jacs = jax.random.normal(jax.random.PRNGKey(n), (32, n, n + 1))
+    jacs = jacs.at[0].set(0.0).at[1, :, 0].set(0.0).at[2, 1].set(jnp.inf)
+    rs = jax.random.normal(jax.random.PRNGKey(n + 1), (32, n))
+    for u, v in zip(_both_systems(written, jacs, rs), _both_systems(loop, jacs, rs)):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
+
+
+def test_the_gauss_jordan_loop_compiles_to_one_column_whatever_the_size():
+    # Its program (before XLA's optimisations) has the same size for 4 and for 20 unknowns,
+    # where the written-out elimination grows with the size; both solve.
+    def size_of(n, loop):
+        m = jax.ShapeDtypeStruct((n, n), jnp.float64)
+        r = jax.ShapeDtypeStruct((n,), jnp.float64)
+        step = GaussJordan(loop=loop).newton_step
+        return len(jax.jit(step).lower(m, r).as_text().splitlines())
+
+    assert abs(size_of(20, True) - size_of(4, True)) <= 4
+    assert size_of(20, False) > 3 * size_of(4, False)
     for n in (4, 20):
         m = jax.random.normal(jax.random.PRNGKey(n), (n, n))
-        b = jax.random.normal(jax.random.PRNGKey(n + 1), (n, 2))
-        x, rcond = jax.jit(gauss_solve)(m, b)
-        np.testing.assert_allclose(np.asarray(m @ x), np.asarray(b), atol=1e-10)
+        r = jax.random.normal(jax.random.PRNGKey(n + 1), (n,))
+        x, rcond = jax.jit(GaussJordan(loop=True).newton_step)(m, r)
+        np.testing.assert_allclose(np.asarray(m @ x), np.asarray(r), atol=1e-10)
         assert 0 < float(rcond) <= 1
