@@ -145,8 +145,8 @@ def _gauss_jordan_loop(m, b):
     return x, pivots, _parity(chosen)
 
 
-# Largest system `AutoLinearSolver` eliminates with `GaussJordan` by default (its work
-# grows as size^3 per lane, LAPACK's blocked LU's more slowly).
+# Largest system `AutoLinearSolver` eliminates with `GaussJordan` by default (the step's
+# written-out elimination compiles to a program that grows with the size).
 GAUSS_MAX_SIZE = 24
 
 
