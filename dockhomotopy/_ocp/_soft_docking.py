@@ -11,6 +11,7 @@ from jaxtyping import Array, Float, PyTree, Scalar
 
 from .._robots import AbstractRobot
 from .._targets import AbstractTarget, as_target
+from .._xla import jit
 from ._euler_poisson import (
     AbstractAccelerationLagrangian,
     EulerPoisson,
@@ -432,6 +433,6 @@ class SoftDockingProblem(ShootingProblem):
         return second_order_kind(np.asarray(_reduced_hessian(self, jnp.asarray(w), args)), rtol)
 
 
-@eqx.filter_jit
+@jit
 def _reduced_hessian(problem: SoftDockingProblem, w, args):
     return problem.reduced_hessian(w, args)
