@@ -3,7 +3,8 @@ Examples 2 and 3 found by many starts of non-homotopy methods, verified on the p
 residual (issue 11, item 5). Writes results/reference_problem2.json
 (reference_problem2_quick.json with --quick).
 
-    python benchmarks/bench_reference.py [--starts 10000] [--seed 0] [--quick] [--results-dir DIR]
+    python benchmarks/bench_reference.py [--starts 10000] [--seed 0] [--quick] [--only NAME[,NAME]]
+        [--results-dir DIR]
 
 With φ = q̇ᵀq̇ the extremals are straight lines, q(t) = C₀ + q̇(0) t, so q_f = C₀ + q̇(0) t_f,
 q̇_f = q̇(0) and the cost is t_f |q̇(0)|². Two families of starts, per example:
@@ -456,9 +457,20 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0, help="seed of every start")
     parser.add_argument("--quick", action="store_true", help="32 starts per method: a smoke test")
     parser.add_argument("--show", type=int, default=10, help="roots printed per example")
+    parser.add_argument(
+        "--only",
+        default=",".join(EXAMPLES),
+        help=f"examples to run, comma-separated (default: all of {', '.join(EXAMPLES)})",
+    )
     _common.add_output_options(parser, pin=False)
     argv = sys.argv[1:] if argv is None else list(argv)
     opts = parser.parse_args(argv)
+    only = [name.strip() for name in opts.only.split(",") if name.strip()]
+    unknown = sorted(set(only) - set(EXAMPLES))
+    if unknown or not only:
+        parser.error(
+            f"--only: unknown example {unknown or opts.only!r}; choose from {list(EXAMPLES)}"
+        )
     _common.apply_output_options(opts, pin=False)
     num = 32 if opts.quick else opts.starts
     chunk = 32 if opts.quick else CHUNK
@@ -466,6 +478,8 @@ def main(argv=None):
     t_start = time.perf_counter()
     sections, method_stats = {}, {}
     for ex_index, (name, (make, _)) in enumerate(EXAMPLES.items()):
+        if name not in only:
+            continue  # its seeds keep its index: a run of one example is that of all
         problem, args = make()
         found, stats = {}, {}
         for m_index, method in enumerate(METHODS):
@@ -504,7 +518,8 @@ def main(argv=None):
             + ", methods "
             + str(list(METHODS)),
             "starts_per_method": num,
-            "total_starts": num * len(METHODS) * len(EXAMPLES),
+            "examples": only,
+            "total_starts": num * len(METHODS) * len(only),
             "boxes": {
                 "slsqp": {
                     "qdot0": [-QDOT0_BOX, QDOT0_BOX],

@@ -165,23 +165,33 @@ def test_bench_compile_quick(tmp_path):
 
 @pytest.mark.slow
 def test_bench_reference_quick(tmp_path):
-    # Non-homotopy multistarts (SLSQP on the straight-line NLP, optimistix on the residual)
-    # for Examples 2 and 3; every stored root is re-verified on the package's residual.
-    _run("bench_reference.py", tmp_path)
+    # Non-homotopy multistarts (SLSQP on the straight-line NLP, optimistix on the residual);
+    # every stored root is re-verified on the package's residual. Example 3 only: Example 2
+    # runs the same functions on another problem (about a minute of the suite more).
+    _run("bench_reference.py", tmp_path, "--only", "example3")
     payload = json.loads((tmp_path / "reference_problem2_quick.json").read_text())
     assert payload["metadata"]["quick"] is True
-    for name, make in (("example3", dh.example3), ("example2", dh.example2)):
-        roots = payload[name]["roots"]
-        assert roots, name
-        for root in roots:
-            assert root["residual"] <= 1e-10 and root["t_f"] > 0
-            assert root["starts_found"] == sum(root["found_by"].values()) >= 1
-        costs = [r["cost"] for r in roots]
-        assert costs == sorted(costs)
-        assert payload[name]["cheapest"] == roots[0]
-        if name == "example3":
-            problem, args = make()
-            w = jnp.asarray(roots[0]["w"])
-            fresh = float(jnp.linalg.norm(problem.residual(w, args)))
-            assert np.isfinite(fresh) and fresh <= 1e-10
-            assert float(problem.cost(w, args)) == pytest.approx(roots[0]["cost"], rel=1e-10)
+    assert payload["metadata"]["examples"] == ["example3"] and "example2" not in payload
+    roots = payload["example3"]["roots"]
+    assert roots
+    for root in roots:
+        assert root["residual"] <= 1e-10 and root["t_f"] > 0
+        assert root["starts_found"] == sum(root["found_by"].values()) >= 1
+    costs = [r["cost"] for r in roots]
+    assert costs == sorted(costs)
+    assert payload["example3"]["cheapest"] == roots[0]
+    problem, args = dh.example3()
+    w = jnp.asarray(roots[0]["w"])
+    residual, cost = eqx.filter_jit(lambda w: (problem.residual(w, args), problem.cost(w, args)))(w)
+    fresh = float(jnp.linalg.norm(residual))
+    assert np.isfinite(fresh) and fresh <= 1e-10
+    assert float(cost) == pytest.approx(roots[0]["cost"], rel=1e-10)
+
+
+def test_bench_reference_rejects_an_unknown_example(capsys):
+    from benchmarks import bench_reference
+
+    with pytest.raises(SystemExit) as exit_:
+        bench_reference.main(["--quick", "--only", "example9"])
+    assert exit_.value.code == 2
+    assert "unknown example ['example9']" in capsys.readouterr().err

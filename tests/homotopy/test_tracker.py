@@ -200,15 +200,19 @@ def test_rank_test_does_not_depend_on_the_scale_of_the_point(linear_solver):
     assert batch.counts()["successful"] == 64
 
 
+# Two proportional equations: rank 1 everywhere. The scale is `args` (an array, traced), so
+# that one compiled tracker per linear solver serves every scale.
+_PROPORTIONAL = dh.CustomHomotopy(
+    lambda alpha, w, scale: scale * jnp.stack([w[0] + w[1] - alpha, 2 * (w[0] + w[1] - alpha)])
+)
+
+
 @pytest.mark.parametrize("scale", [1e-8, 1.0, 1e8])
 def test_a_jacobian_without_full_rank_is_still_singular(scale):
-    # Two proportional equations: rank 1 everywhere, whatever the scale of the map.
-    rho = dh.CustomHomotopy(
-        lambda alpha, w, args: scale * jnp.stack([w[0] + w[1] - alpha, 2 * (w[0] + w[1] - alpha)])
-    )
+    # Rank 1 whatever the scale of the map.
     for method in LINEAR_SOLVERS:
         opts = dh.NormalFlow(linear_solver=method)
-        r = dh.track(None, jnp.zeros(2), homotopy=rho, solver=opts)
+        r = dh.track(None, jnp.zeros(2), jnp.asarray(scale), homotopy=_PROPORTIONAL, solver=opts)
         assert r.result == dh.RESULTS.singular_jacobian and int(r.stats["num_steps"]) == 0
 
 

@@ -125,15 +125,18 @@ def test_flow_derivatives_second_order_rule():
         return _plain_flow_derivatives(shooting, el, c0, z[:5], z[5], None)[:2]
 
     z = jnp.concatenate([V, jnp.array([1.3])])
-    for fn in (custom, plain):
-        assert all(bool(jnp.all(jnp.isfinite(x))) for x in fn(z, C0))
     got = jax.jit(jax.jacfwd(custom))(z, C0)
     want = jax.jit(jax.jacfwd(plain))(z, C0)
     for g, w in zip(got, want, strict=True):
+        assert bool(jnp.all(jnp.isfinite(g)))
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
     assert float(jnp.max(jnp.abs(got[1]))) > 1e-3  # curved extremals: non-zero second derivatives
     dc0 = jnp.array([0.1, -0.2, 0.3, 0.05, -0.1])
-    got = jax.jit(lambda c: jax.jvp(lambda c_: custom(z, c_), (c,), (dc0,))[1])(C0)
-    want = jax.jit(lambda c: jax.jvp(lambda c_: plain(z, c_), (c,), (dc0,))[1])(C0)
+    # The forward-mode calls return the flow itself too: it is finite, and the same.
+    values, got = jax.jit(lambda c: jax.jvp(lambda c_: custom(z, c_), (c,), (dc0,)))(C0)
+    plain_values, want = jax.jit(lambda c: jax.jvp(lambda c_: plain(z, c_), (c,), (dc0,)))(C0)
+    for x, y in zip(values, plain_values, strict=True):
+        assert bool(jnp.all(jnp.isfinite(x)))
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
