@@ -195,3 +195,31 @@ def test_bench_reference_rejects_an_unknown_example(capsys):
         bench_reference.main(["--quick", "--only", "example9"])
     assert exit_.value.code == 2
     assert "unknown example ['example9']" in capsys.readouterr().err
+
+
+def test_bench_reliability_tracks_a_section_in_parts_and_keeps_only_counts(monkeypatch):
+    # The memory bound of issue 13: a section of any count is run `part` paths at a time,
+    # part i from fold_in(PRNGKey(SEED), i), and only each part's counts survive it.
+    from benchmarks import bench_reliability
+
+    calls = []
+
+    def fake_part(name, count, key):
+        calls.append((name, count, np.asarray(key).tolist()))
+        names = np.array(["successful"] * (count - 1) + ["lost"])
+        residuals = np.full(count - 1, 1e-14)
+        residuals[0] = 1.0  # one false success per part
+        return names, residuals, "box", "fixed-point"
+
+    monkeypatch.setattr(bench_reliability, "_part", fake_part)
+    row = bench_reliability.run_section("jump", count=20, part=8)
+    key = jax.random.PRNGKey(bench_reliability.SEED)
+    assert calls == [
+        ("jump", n, np.asarray(jax.random.fold_in(key, i)).tolist())
+        for i, n in enumerate((8, 8, 4))
+    ]
+    assert row["codes"] == {"lost": 3, "successful": 17} and row["paths"] == 20
+    assert row["false_successes"] == 3 and row["max_numpy_residual"] == 1.0
+    # Nothing per path is kept: every value of the row is a number, a string or a dict of
+    # counts.
+    assert all(isinstance(v, (int, float, str, dict)) for v in row.values())
