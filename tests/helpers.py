@@ -13,6 +13,11 @@ import numpy as np
 # persistent compile cache, where on two workers at once both would compile them.
 EXAMPLE3_PROGRAMS = "example3_programs"
 
+# The same for the orbital and free-floating examples at 8 anchors: notebook 05, the
+# module fixtures of tests/test_orbital.py and tests/test_free_floating.py (and every test
+# that uses them), and the command's `solve --example orbital / free-floating` tests.
+ORBITAL_PROGRAMS = "orbital_programs"
+
 # The output schema the docs publish (docs/schema.json).
 OUTPUT_SCHEMA = Path(__file__).resolve().parents[1] / "docs" / "schema.json"
 

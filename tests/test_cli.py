@@ -16,7 +16,7 @@ import pytest
 import dockhomotopy as dh
 from dockhomotopy import _paper, cli
 
-from .helpers import EXAMPLE3_PROGRAMS, validate_output
+from .helpers import EXAMPLE3_PROGRAMS, ORBITAL_PROGRAMS, validate_output
 
 MIN_PNG_BYTES = 5_000
 # Example 1's lowest-cost final times in the paper's model (every anchor reaches them).
@@ -113,6 +113,7 @@ def test_solve_beta_and_text_output(solve_json):
     assert f"{payload['reached']}/{payload['anchors']}" in text.splitlines()[1]
 
 
+@pytest.mark.xdist_group(ORBITAL_PROGRAMS)
 def test_solve_orbital_example():
     # A named example: the tumbling CW target, its tumble rate in the metadata. (Its figure
     # is drawn by notebook 05; --plot is the same code for every example.)
@@ -130,6 +131,7 @@ def test_solve_orbital_example():
     assert code == 0 and text.splitlines()[0].startswith("Orbital target (closed-form CW")
 
 
+@pytest.mark.xdist_group(ORBITAL_PROGRAMS)
 def test_solve_free_floating_example():
     # The free-floating base: Example 1's target, beta in the metadata, 7 unknowns.
     argv = ["solve", "--example", "free-floating", "--beta", "45", "--anchors", "8", "--json"]

@@ -9,6 +9,8 @@ import pytest
 
 import dockhomotopy as dh
 
+from .helpers import ORBITAL_PROGRAMS
+
 # The cheapest root at beta = 45 deg (every anchor of 256 reaches it; benchmarks/README.md),
 # and Example 1's (the base moved by thrusters) for comparison.
 TF_FLOATING = 0.864781
@@ -61,6 +63,7 @@ def test_kinematics_match_the_bodies():
     np.testing.assert_allclose(lengths, args["link_lengths"], rtol=0, atol=1e-8)
 
 
+@pytest.mark.xdist_group(ORBITAL_PROGRAMS)
 def test_example_docks_with_the_centre_of_mass_fixed(floating):
     problem, args, report = floating
     robot = problem.robot

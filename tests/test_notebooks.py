@@ -8,7 +8,7 @@ import nbclient
 import nbformat  # in the test extra: a missing one is an error, not a skip
 import pytest
 
-from .helpers import EXAMPLE3_PROGRAMS
+from .helpers import EXAMPLE3_PROGRAMS, ORBITAL_PROGRAMS
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
@@ -57,6 +57,10 @@ def _runs(path):
     # Notebook 04 tracks Example 3 as `reproduce --quick --anchors 8` does: in that group.
     if path.name == "04_soft_docking.ipynb":
         return pytest.param(path, marks=pytest.mark.xdist_group(EXAMPLE3_PROGRAMS))
+    # Notebook 05 solves the orbital and free-floating examples as tests/test_orbital.py
+    # and tests/test_free_floating.py do.
+    if path.name == "05_orbital_targets.ipynb":
+        return pytest.param(path, marks=pytest.mark.xdist_group(ORBITAL_PROGRAMS))
     return path
 
 

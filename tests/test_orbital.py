@@ -13,6 +13,8 @@ import pytest
 import dockhomotopy as dh
 from dockhomotopy._examples import EARTH_MU
 
+from .helpers import ORBITAL_PROGRAMS
+
 N = dh.orbital_args()["mean_motion"]
 # The cheapest root of the orbital example at omega = 0.05 rad/s (reached from most anchors:
 # 7 + 7 of 16, and 29 of 32; benchmarks/README.md).
@@ -183,6 +185,7 @@ def orbital_report():
     return problem, args, dh.solve(problem, args, num_anchors=8)
 
 
+@pytest.mark.xdist_group(ORBITAL_PROGRAMS)
 def test_orbital_example_solves(orbital_report):
     problem, args, report = orbital_report
     assert report.reached >= 6, report.summary()
@@ -197,6 +200,7 @@ def test_orbital_example_solves(orbital_report):
     assert float(pose[2]) == pytest.approx(1.0 + 0.05 * best.t_f, abs=1e-10)
 
 
+@pytest.mark.xdist_group(ORBITAL_PROGRAMS)
 def test_ode_target_residual_and_jacobian_match_the_closed_form(orbital_report):
     # The same problem with the target integrated by diffrax: the root is a root to 1e-10,
     # and the residual's Jacobian (the tracker's) agrees, so the ODE target's derivatives
@@ -217,6 +221,7 @@ def test_ode_target_residual_and_jacobian_match_the_closed_form(orbital_report):
     assert float(jnp.max(jnp.abs(jac[:, -1]))) > 1e-3  # t_f's column, where the target enters
 
 
+@pytest.mark.xdist_group(ORBITAL_PROGRAMS)
 def test_sweep_over_the_tumble_rate(orbital_report):
     # omega is an array leaf of args: the sweep's values share one compiled solver.
     problem, _, _ = orbital_report
