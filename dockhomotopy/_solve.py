@@ -32,7 +32,6 @@ from ._ocp._second_order import second_order_kind
 from ._problem import AbstractProblem, as_problem
 from ._progress import check_progress, path_progress
 from ._schema import FINAL_TIME, anchor_box_record, column, merge, problem_metadata
-from ._xla import jit
 
 
 @dataclasses.dataclass
@@ -160,7 +159,7 @@ class _Verdict(eqx.Module):
     admissible: jax.Array
 
 
-@jit
+@eqx.filter_jit
 def _verify(problem: AbstractProblem, ws, args) -> tuple[jax.Array, _Verdict]:
     def one(w):
         return _Verdict(
@@ -176,7 +175,7 @@ def _verify(problem: AbstractProblem, ws, args) -> tuple[jax.Array, _Verdict]:
     return jnp.linalg.norm(verdict.residual, axis=1), verdict
 
 
-@jit
+@eqx.filter_jit
 def _reduced_hessians(problem: AbstractProblem, ws, args):
     return jax.vmap(problem.reduced_hessian, in_axes=(0, None))(ws, args)
 

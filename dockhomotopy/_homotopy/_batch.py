@@ -28,7 +28,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from .._xla import jit
 from . import _iterate
 from ._fresh import FreshMap
 from ._implicit import stop_gradient_arrays
@@ -185,7 +184,7 @@ def run_pool(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackRe
     return jax.tree_util.tree_map(lambda x: x[:num], result)
 
 
-@jit
+@eqx.filter_jit
 def _advance_tier(
     solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below, pool, rounds
 ):
@@ -210,9 +209,9 @@ class Stopped(Exception):
     """A batch stopped because another part of it was interrupted."""
 
 
-_start_jit = jit(start)
-_finish_jit = jit(finish)
-_run_pool_jit = jit(run_pool)
+_start_jit = eqx.filter_jit(start)
+_finish_jit = eqx.filter_jit(finish)
+_run_pool_jit = eqx.filter_jit(run_pool)
 
 # Each tier of the pool is this many times narrower than the one before, and the narrowest
 # has this many slots: each tier is one more program to compile.
@@ -274,7 +273,7 @@ def run_tiers(
     return jax.tree_util.tree_map(lambda x: x[:num], result)
 
 
-@jit
+@eqx.filter_jit
 def _run_sharded(solver, homotopy, anchors, args, width, chunk, mesh):
     spec = jax.sharding.PartitionSpec("lanes")
     replicated = jax.sharding.PartitionSpec()

@@ -32,7 +32,6 @@ import jax.extend as jex
 import jax.numpy as jnp
 import numpy as np
 
-from .._xla import jit
 from ._implicit import nan_tangent_unless, stop_gradient_arrays
 from ._lanes import on_blocks, on_lanes
 from ._maps import AbstractHomotopy
@@ -176,7 +175,7 @@ class FreshMap:
             return check
         if len(_CHECKERS) >= _MAX_CHECKERS:
             _CHECKERS.popitem(last=False)
-        _CHECKERS[self.fingerprint] = jit(check)
+        _CHECKERS[self.fingerprint] = eqx.filter_jit(check)
         return _CHECKERS[self.fingerprint]
 
     def verify(self, result: TrackResult, anchors, residual_tol: float) -> TrackResult:

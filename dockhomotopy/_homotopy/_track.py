@@ -11,7 +11,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from .._xla import jit
 from ._deprecated import warn_once
 from ._fresh import FreshMap
 from ._iterate import PER_CALL_OPTIONS, AbstractTracker, run_alone
@@ -172,7 +171,7 @@ def prepare(fn, anchors, args, solver, homotopy, ndim: int, name: str):
     return hom, anchors
 
 
-_run_jit = jit(run_alone)
+_run_jit = eqx.filter_jit(run_alone)
 
 
 def _raise_unless_successful(result: TrackResult) -> TrackResult:

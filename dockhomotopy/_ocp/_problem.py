@@ -12,7 +12,6 @@ from jaxtyping import Array, Bool, Float, PyTree, Scalar
 from .._problem import AbstractProblem
 from .._robots import AbstractRobot
 from .._targets import AbstractTarget, as_target
-from .._xla import jit
 from ._euler_lagrange import AbstractLagrangian, EulerLagrange, SquaredSpeed, as_lagrangian
 from ._scaling import Scaling, derived_scaling
 from ._second_order import reduced_hessian, second_order_kind
@@ -630,7 +629,7 @@ class DockingProblem(ShootingProblem):
         return second_order_kind(np.asarray(_reduced_hessian(self, jnp.asarray(w), args)), rtol)
 
 
-@jit
+@eqx.filter_jit
 def _reduced_hessian(problem: DockingProblem, w, args):
     # Compiled once per problem structure, so classifying many roots costs one trace.
     return problem.reduced_hessian(w, args)

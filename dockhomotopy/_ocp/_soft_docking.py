@@ -11,7 +11,6 @@ from jaxtyping import Array, Float, PyTree, Scalar
 
 from .._robots import AbstractRobot
 from .._targets import AbstractTarget, as_target
-from .._xla import jit
 from ._euler_poisson import (
     AbstractAccelerationLagrangian,
     EulerPoisson,
@@ -433,6 +432,6 @@ class SoftDockingProblem(ShootingProblem):
         return second_order_kind(np.asarray(_reduced_hessian(self, jnp.asarray(w), args)), rtol)
 
 
-@jit
+@eqx.filter_jit
 def _reduced_hessian(problem: SoftDockingProblem, w, args):
     return problem.reduced_hessian(w, args)

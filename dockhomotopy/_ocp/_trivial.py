@@ -2,13 +2,13 @@
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, PyTree
 
-from .._xla import jit
 from ._problem import DockingProblem, Endpoint, ShootingProblem, Trajectory
 from ._rank import TerminalRank, terminal_rank
 
@@ -121,7 +121,7 @@ class TrivialDockingProblem(ShootingProblem):
             )
             return sol.value, jnp.linalg.norm(self.residual(sol.value, args))
 
-        return jit(one)(jnp.asarray(starts))
+        return eqx.filter_jit(one)(jnp.asarray(starts))
 
     def trajectory(self, z: Float[Array, " n+1"], args: PyTree, ts=101) -> Trajectory:
         """The extremal z = (q̇(0), t_f) on a time grid (see `DockingProblem.trajectory`)."""
@@ -170,7 +170,7 @@ class TrivialDockingProblem(ShootingProblem):
         keep = jnp.array([i for i, name in enumerate(names) if name not in rank.dependent])
         solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12)
 
-        @jit
+        @jax.jit
         def solve_at(qdot0, t_f):
             fn = lambda q, t: self.residual(jnp.append(q, t), args)[keep]
             sol = optx.least_squares(fn, solver, qdot0, t_f, max_steps=100, throw=False)
