@@ -89,6 +89,18 @@ def gauss_solve(m: Float[Array, "N N"], b: Float[Array, "N k"]):
     return x, _pivot_ratio(pivots)
 
 
+def _pivot_step(aug, k, free, rows):
+    # One column of both eliminations: the largest pivot in column k among the free rows
+    # (the first, on ties), its row, the rows that are not it, and each row's factor.
+    col = aug[:, k]
+    first = jnp.argmax(jnp.where(free, jnp.abs(col), -1.0))
+    prow = aug[first]
+    pivot = prow[k]
+    others = rows != first
+    factor = jnp.where(others, col / jnp.where(pivot == 0, 1.0, pivot), 0.0)
+    return first, prow, pivot, others, factor
+
+
 def _gauss_jordan(m, b):
     # `gauss_solve`, returning the pivots (column by column) instead of their ratio, and the
     # parity of the pivot rows' order (det m = parity * prod(pivots)). Written out column by
@@ -99,13 +111,8 @@ def _gauss_jordan(m, b):
     free = jnp.ones((size,), jnp.bool_)  # rows not yet used as a pivot
     chosen, pivots = [], []
     for _ in range(size):
-        col = rest[:, 0]
-        first = jnp.argmax(jnp.where(free, jnp.abs(col), -1.0))
-        prow = rest[first]
-        pivot = prow[0]
-        others = rows != first
+        first, prow, pivot, others, factor = _pivot_step(rest, 0, free, rows)
         free = free & others
-        factor = jnp.where(others, col / jnp.where(pivot == 0, 1.0, pivot), 0.0)
         rest = rest[:, 1:] - factor[:, None] * prow[None, 1:]
         chosen.append(first)
         pivots.append(pivot)
@@ -125,13 +132,9 @@ def _gauss_jordan_loop(m, b):
 
     def eliminate(k, carry):
         aug, free, chosen, pivots = carry
-        col = aug[:, k]
-        first = jnp.argmax(jnp.where(free, jnp.abs(col), -1.0)).astype(chosen.dtype)
-        prow = aug[first]
-        pivot = prow[k]
-        others = rows != first
-        factor = jnp.where(others, col / jnp.where(pivot == 0, 1.0, pivot), 0.0)
+        first, prow, pivot, others, factor = _pivot_step(aug, k, free, rows)
         aug = aug - factor[:, None] * prow[None, :]
+        first = first.astype(chosen.dtype)
         return aug, free & others, chosen.at[k].set(first), pivots.at[k].set(pivot)
 
     start = (
