@@ -18,6 +18,11 @@ EXAMPLE3_PROGRAMS = "example3_programs"
 # that uses them), and the command's `solve --example orbital / free-floating` tests.
 ORBITAL_PROGRAMS = "orbital_programs"
 
+# Brown's function n = 50 with HOMPACK's tolerances: the estimated-convergence test's
+# "step" run and the HOMPACK comparison track it with the same solver, so on one worker
+# the second finds the first's compiled program.
+BROWN50_PROGRAMS = "brown50_programs"
+
 # The output schema the docs publish (docs/schema.json).
 OUTPUT_SCHEMA = Path(__file__).resolve().parents[1] / "docs" / "schema.json"
 

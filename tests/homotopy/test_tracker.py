@@ -10,7 +10,7 @@ import pytest
 
 import dockhomotopy as dh
 from dockhomotopy._homotopy import _batch
-from tests.helpers import brown
+from tests.helpers import BROWN50_PROGRAMS, brown
 
 HOMPACK = dh.NormalFlow(rtol=5e-5, atol=5e-5, answer_rtol=1e-10, answer_atol=1e-10)
 
@@ -43,6 +43,7 @@ def test_end_game_with_and_without_chord_iterations(chords):
     assert abs(float(r.stats["arclength"]) - 2.676) <= 0.005 * 2.676
 
 
+@pytest.mark.xdist_group(BROWN50_PROGRAMS)
 @pytest.mark.parametrize("n", [5, 50])
 def test_estimated_convergence_saves_the_confirming_iteration(n):
     # HOMPACK's test ("step", the default) and the error estimate track the same curve to
@@ -72,6 +73,7 @@ def test_estimated_convergence_saves_the_confirming_iteration(n):
         assert int(estimate.stats["num_jac"]) <= int(step.stats["num_jac"]) + 2
 
 
+@pytest.mark.xdist_group(BROWN50_PROGRAMS)
 def test_brown_50_within_twice_hompack90():
     r = dh.track(brown, jnp.zeros(50), solver=HOMPACK)
     assert bool(r.succeeded)
