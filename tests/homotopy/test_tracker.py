@@ -442,7 +442,6 @@ def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
 
     anchors = jax.random.uniform(jax.random.PRNGKey(3), (150, 5), minval=-1, maxval=1)
     whole = dh.track_batch(brown, anchors)
-    # Parts of 75 anchors: two parts of one shape (one program), each padded to 80 lanes.
     sizes = []
     run_tiers = _batch.run_tiers
 
@@ -452,11 +451,13 @@ def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
 
     monkeypatch.setattr(_batch, "run_tiers", recorded)
     calls = []
-    parts = dh.track_batch(brown, anchors, max_lanes=75, progress=lambda *a: calls.append(a))
-    assert sizes == [75, 75]  # never more than 75 anchors' states at once
+    # Parts of at most 76 anchors: a full part and a shorter last one, both padded to 80
+    # lanes (one shape, so one program).
+    parts = dh.track_batch(brown, anchors, max_lanes=76, progress=lambda *a: calls.append(a))
+    assert sizes == [76, 74]  # never more than 76 anchors' states at once
     # Progress counts on over the parts, told between compiled calls, to the whole batch.
     done = [d for d, _ in calls]
-    assert done == sorted(done) and {75, 150} <= set(done) and calls[-1] == (150, 150)
+    assert done == sorted(done) and {76, 150} <= set(done) and calls[-1] == (150, 150)
     assert list(parts.result_names()) == list(whole.result_names())
     np.testing.assert_array_equal(
         np.asarray(parts.stats["num_jac"]), np.asarray(whole.stats["num_jac"])
