@@ -9,6 +9,16 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/
 # a notebook kernel: they inherit the environment) and the other xdist worker then load what
 # an earlier one compiled, instead of compiling it again. The package's own default, too.
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+# The suite compiles with LLVM's optimisations off (XLA's default level is 3): most of its
+# time goes into compiling programs that then run for milliseconds, and level 0 compiles
+# them in about 60% of the time (`benchmarks/README.md`, "Session 12"). The numbers differ
+# only in rounding: same result codes, roots to 1e-12, and
+# `tests/test_xla.py::test_the_suites_optimisation_level_changes_only_rounding` checks that
+# against the default level in a subprocess. An XLA_FLAGS that names a level keeps it
+# (`XLA_FLAGS=--xla_backend_optimization_level=3` runs the suite as users compile).
+OPT_LEVEL_FLAG = "--xla_backend_optimization_level"
+if OPT_LEVEL_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPT_LEVEL_FLAG}=0".strip()
 
 import jax  # noqa: E402
 

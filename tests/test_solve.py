@@ -148,9 +148,11 @@ def test_deterministic_for_a_key():
 def test_failed_verification_is_a_failure():
     # With an impossible residual tolerance no tracker success survives re-verification.
     p = BrownProblem()
-    # (Brown's root is (1, ..., 1), so a landing can hit it exactly: ||F|| = 0 passes any
-    # tolerance, and only such exact landings may count as reached.)
-    report = dh.solve(p, brown_args(), num_anchors=8, residual_tol=1e-300, classify=False)
+    # (A landing that hits a root exactly, ||F|| = 0, passes any tolerance, and only such
+    # landings may count as reached. With c = 0 the root is (1, ..., 1), and how many land
+    # on it exactly changed with XLA's optimisation level (1 of 8 at level 3, 3 at level 0);
+    # the root for c = 0.1 is not a machine number, and none did at either level.)
+    report = dh.solve(p, brown_args(0.1), num_anchors=8, residual_tol=1e-300, classify=False)
     assert all(s.residual == 0.0 for s in report.solutions)
     successes = int(np.sum(np.asarray(report.track.succeeded)))
     assert report.results["unverified"] + report.reached == successes
@@ -423,7 +425,8 @@ def test_split_over_two_host_devices_matches_one():
         print("OK", int(np.sum(np.asarray(two.succeeded))))
         """
     )
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
+    env = dict(os.environ, XLA_FLAGS=flags.strip())
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run(
         [sys.executable, "-c", code],
