@@ -413,6 +413,11 @@ def test_split_over_two_host_devices_matches_one():
         assert list(two.result_names()) == list(one.result_names())
         assert np.max(np.abs(np.asarray(two.value) - np.asarray(one.value))) < 1e-12
         assert np.array_equal(np.asarray(two.stats["num_jac"]), np.asarray(one.stats["num_jac"]))
+        # One device that is not the first: the batch runs there (the second device's share,
+        # whose programs that device has compiled already), with the same answers.
+        second = dh.track_batch(brown, anchors[301:], devices=jax.devices()[1:])
+        assert second.value.devices() == {jax.devices()[1]}, second.value.devices()
+        assert np.array_equal(np.asarray(second.value), np.asarray(two.value[301:]))
         # Under jit the split is a shard_map of single pools: the same answers.
         jitted = jax.jit(lambda a: dh.track_batch(brown, a))(anchors)
         assert np.max(np.abs(np.asarray(jitted.value) - np.asarray(one.value))) < 1e-12

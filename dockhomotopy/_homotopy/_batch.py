@@ -403,7 +403,8 @@ def track_batch(
         lanes, a lone `track` too, so that an anchor's path, code and root are the same
         (bitwise, on one device) whatever batch it is in, in whatever order.
     - `chunk`: steps each lane takes between refills of finished lanes.
-    - `devices`: the devices to spread the batch over; default `jax.devices()`. With more
+    - `devices`: the devices to spread the batch over; default `jax.devices()`. One
+        device other than `jax.devices()[0]` tracks the batch there. With more
         than one, the anchors are split evenly and each device tracks its share (on
         CPU devices the linear solver must then make no LAPACK call: `GaussJordan()`,
         which `AutoLinearSolver()` is up to 24 unknowns).
@@ -438,6 +439,8 @@ def track_batch(
         check_fits(shape[0], shape[1], solver.record, what="track_batch")
     hom, anchors = prepare(fn, anchors, args, solver, homotopy, 2, "anchors")
     devices = tuple(jax.devices() if devices is None else devices)
+    if not devices:
+        raise ValueError("`devices` must name at least one device (None: all of them)")
     _check_devices(solver, anchors.shape[1] + 1, devices)
     traced = any(
         isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
@@ -457,7 +460,7 @@ def track_batch(
     def part(anchors, before):
         # `before`: the paths of the earlier parts, all ended.
         tell = None if progress is None else (lambda count: progress(before + count, num))
-        if len(devices) <= 1:
+        if len(devices) <= 1 and devices[0] == jax.devices()[0]:
             result = run_tiers(solver, pinned, anchors, args, width, chunk, report=tell)
         else:
             result = _per_device(solver, pinned, anchors, args, width, chunk, devices, tell)

@@ -590,6 +590,7 @@ class TestValidation:
             (dict(width=2.0), "got 2.0"),
             (dict(chunk=False), "`chunk` must be an integer"),
             (dict(width=2**31), "`width`"),
+            (dict(devices=[]), "`devices` must name at least one device"),
         ],
     )
     def test_pool_sizes(self, kwargs, message):
