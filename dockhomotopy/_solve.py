@@ -239,6 +239,7 @@ def solve(
     classify: bool = True,
     width: int = 64,
     devices=None,
+    threads: int = 1,
     homotopy: str = "auto",
     scaling: Scaling | bool | str | None = "auto",
     bounds: Bounds | None = None,
@@ -281,7 +282,8 @@ def solve(
     - `bounds`: the `Bounds` of the bounded homotopy (default `Bounds()`).
     - `residual_tol`: the largest ||F(w)|| of a verified solution.
     - `classify`: run the second-order check on each distinct solution.
-    - `width`, `devices`: as for `track_batch` (batches spread over all devices).
+    - `width`, `devices`, `threads`: as for `track_batch` (batches spread over all
+        devices; `threads=K` tracks K shares at once on each, e.g. one per CPU core).
     - `meta`: entries for the report's metadata block (`SolveReport.meta`), e.g. the
         command, example and seed that ran it, or the `anchor_box` explicit `anchors`
         were drawn from.
@@ -307,6 +309,8 @@ def solve(
     executor = as_executor(executor)
     if executor is not None and devices is not None:
         raise ValueError("solve: `devices` is for a local run; give it or `executor`, not both")
+    if executor is not None and threads != 1:
+        raise ValueError("solve: `threads` is for a local run; give it or `executor`, not both")
     check_progress(progress)
     anchors_given = anchors is not None
     problem, plan, solver, per_call, anchors = _setup(
@@ -316,7 +320,7 @@ def solve(
     box = None if anchors_given else _box_record(problem, plan, anchor_box)
     if executor is None:
         with path_progress(progress, int(anchors.shape[0])) as report_progress:
-            r = _tracked(plan, anchors, solver, per_call, width, devices, report_progress)
+            r = _tracked(plan, anchors, solver, per_call, width, devices, report_progress, threads)
     else:
         program = Program(problem, homotopy, scaling, bounds, solver, per_call, width)
         r = track_on(executor, program, args, anchors, unit_size)
@@ -342,7 +346,9 @@ def _setup(
     return problem, plan, solver, per_call, anchors
 
 
-def _tracked(plan, anchors, solver, per_call, width, devices, progress=None) -> TrackResult:
+def _tracked(
+    plan, anchors, solver, per_call, width, devices, progress=None, threads=1
+) -> TrackResult:
     # The tracker on `anchors` (in the tracker's units), its points back in the problem's.
     r = track_batch(
         None,
@@ -354,6 +360,7 @@ def _tracked(plan, anchors, solver, per_call, width, devices, progress=None) -> 
         devices=devices,
         homotopy=plan.homotopy,
         progress=progress,
+        threads=threads,
     )
     r = eqx.tree_at(lambda t: t.value, r, plan.from_scaled(r.value))
     if r.curve is not None and plan.scaling is not None:

@@ -11,7 +11,7 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 # The suite compiles with LLVM's optimisations off (XLA's default level is 3): most of its
 # time goes into compiling programs that then run for milliseconds, and level 0 compiles
-# them in about 60% of the time (`benchmarks/README.md`, "Session 12"). The numbers differ
+# them in about 60-75% of the time (`benchmarks/README.md`, "Session 12"). The numbers differ
 # only in rounding: same result codes, roots to 1e-12, and
 # `tests/test_xla.py::test_the_suites_optimisation_level_changes_only_rounding` checks that
 # against the default level in a subprocess. An XLA_FLAGS that names a level keeps it

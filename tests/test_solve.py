@@ -143,6 +143,18 @@ def test_deterministic_for_a_key():
         dh.solve(p, brown_args(), num_anchors=8, progress="yes")
     c = dh.solve(p, brown_args(), num_anchors=8, key=jax.random.PRNGKey(4), classify=False)
     assert not np.array_equal(np.asarray(a.track.value), np.asarray(c.track.value))
+    # Both draws in one call on two threads: each is one thread's share, and its answers
+    # are those of its own call, bitwise.
+    both = np.concatenate(
+        [dh.solve_anchors(p, brown_args(), 8, jax.random.PRNGKey(k)) for k in (3, 4)]
+    )
+    d = dh.solve(p, brown_args(), anchors=both, classify=False, threads=2)
+    for x, y, z in zip(
+        jax.tree.leaves(d.track), jax.tree.leaves(a.track), jax.tree.leaves(c.track)
+    ):
+        np.testing.assert_array_equal(np.asarray(x), np.concatenate([y, z]))
+    with pytest.raises(ValueError, match="`threads` is for a local run"):
+        dh.solve(p, brown_args(), num_anchors=8, threads=2, executor=dh.ProcessPool(2))
 
 
 def test_failed_verification_is_a_failure():

@@ -11,7 +11,9 @@ vectorised program runs a multiple of 8 lanes: see `_lanes.py`), called from the
 Over several devices (`jax.devices()`: GPUs, or host devices, one per core, with
 `jax.config.update("jax_num_cpu_devices", K)` before JAX starts) the anchors are split
 evenly and each device runs its own shrinking pools on its share, from one host thread per
-device; under `jit` or `grad` the split is a `jax.shard_map` of single pools instead.
+device; under `jit` or `grad` the split is a `jax.shard_map` of single pools instead. With
+`threads=K`, each device's share is split again, into K shares tracked at once from K host
+threads (on one CPU device: K cores, with the programs of a single thread).
 """
 
 from __future__ import annotations
@@ -305,10 +307,12 @@ def _sharded(solver, homotopy, anchors, args, width, chunk, devices):
     return jax.tree_util.tree_map(lambda x: x[:num], out)
 
 
-def _per_device(solver, homotopy, anchors, args, width, chunk, devices, report=None):
-    # Concrete inputs: each device tracks a contiguous share in its own shrinking pools,
-    # driven from its own host thread (JAX releases the GIL while a program runs).
-    shares = [idx for idx in np.array_split(np.arange(anchors.shape[0]), len(devices)) if idx.size]
+def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=None):
+    # Concrete inputs: each slot tracks a contiguous share in its own shrinking pools,
+    # driven from its own host thread (JAX releases the GIL while a program runs). A slot
+    # is a device the share is placed on, or None: the default device, with the inputs as
+    # they are, so that the share runs the programs a single thread would.
+    shares = [idx for idx in np.array_split(np.arange(anchors.shape[0]), len(slots)) if idx.size]
     dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
 
     stop = threading.Event()
@@ -326,7 +330,10 @@ def _per_device(solver, homotopy, anchors, args, width, chunk, devices, report=N
         return tell
 
     def run(i):
-        device = devices[i]
+        device = slots[i]
+        if device is None:
+            share = anchors[shares[i]]
+            return run_tiers(solver, homotopy, share, args, width, chunk, stop, share_report(i))
         with jax.default_device(device):  # thread-local: the pools' own arrays live here
             share = jax.device_put(anchors[shares[i]], device)
             hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
@@ -343,7 +350,9 @@ def _per_device(solver, homotopy, anchors, args, width, chunk, devices, report=N
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    home = devices[0]
+    home = slots[0]
+    if home is None:
+        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
     return jax.tree_util.tree_map(
         lambda *xs: jnp.concatenate([jax.device_put(x, home) for x in xs]), *parts
     )
@@ -358,17 +367,18 @@ def _pool_size(name: str, value) -> int:
     return value
 
 
-def _check_devices(solver, n1, devices):
+def _check_devices(solver, n1, devices, threads):
     linear_solver = getattr(solver, "linear_solver", None)
     if not isinstance(linear_solver, AbstractLinearSolver):
         return
-    if len(devices) > 1 and any(d.platform == "cpu" for d in devices):
+    if len(devices) * threads > 1 and any(d.platform == "cpu" for d in devices):
         if linear_solver.uses_lapack(n1):
+            over = f"{len(devices)} CPU devices" if len(devices) > 1 else f"{threads} threads"
             raise ValueError(
-                f"track_batch over {len(devices)} CPU devices needs a linear solver without "
+                f"track_batch over {over} needs a linear solver without "
                 f"LAPACK calls, NormalFlow(linear_solver=GaussJordan()) (the old 'gauss'); got "
                 f"{linear_solver!r} (-> {linear_solver.resolve(n1)!r} for {n1 - 1} unknowns): "
-                "jaxlib's LAPACK kernels can deadlock when several host devices run at once."
+                "jaxlib's LAPACK kernels can deadlock when several host threads run at once."
             )
 
 
@@ -386,6 +396,7 @@ def track_batch(
     fresh: bool = True,
     max_lanes: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    threads: int = 1,
 ) -> TrackResult:
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
@@ -408,6 +419,12 @@ def track_batch(
         than one, the anchors are split evenly and each device tracks its share (on
         CPU devices the linear solver must then make no LAPACK call: `GaussJordan()`,
         which `AutoLinearSolver()` is up to 24 unknowns).
+    - `threads`: host threads per device, each tracking an even share of the device's
+        anchors in its own pools, at the same time: on one CPU device, `threads=K` uses K
+        cores with the programs one thread compiles (host devices compile every program
+        once per device), and each anchor gets the answer it gets alone, bitwise. Default
+        1. Not used under `jit` or `grad`. As with several devices, on a CPU the linear
+        solver must then make no LAPACK call, and so should the map.
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
         consecutive parts of this size, with the same result lane for lane, so that its
         memory stays bounded (most of a lane's memory is the end game's Jacobians).
@@ -430,6 +447,7 @@ def track_batch(
     width, chunk = _pool_size("width", width), _pool_size("chunk", chunk)
     if max_lanes is not None:
         max_lanes = _pool_size("max_lanes", max_lanes)
+    threads = _pool_size("threads", threads)
     if progress is not None and not callable(progress):
         raise ValueError(f"`progress` must be a function or None, got {progress!r}")
     solver = as_solver(solver, options)
@@ -441,7 +459,7 @@ def track_batch(
     devices = tuple(jax.devices() if devices is None else devices)
     if not devices:
         raise ValueError("`devices` must name at least one device (None: all of them)")
-    _check_devices(solver, anchors.shape[1] + 1, devices)
+    _check_devices(solver, anchors.shape[1] + 1, devices, threads)
     traced = any(
         isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
     )
@@ -461,9 +479,14 @@ def track_batch(
         # `before`: the paths of the earlier parts, all ended.
         tell = None if progress is None else (lambda count: progress(before + count, num))
         if len(devices) <= 1 and devices[0] == jax.devices()[0]:
-            result = run_tiers(solver, pinned, anchors, args, width, chunk, report=tell)
+            if threads == 1:
+                result = run_tiers(solver, pinned, anchors, args, width, chunk, report=tell)
+            else:
+                slots = [None] * threads
+                result = _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell)
         else:
-            result = _per_device(solver, pinned, anchors, args, width, chunk, devices, tell)
+            slots = [device for device in devices for _ in range(threads)]
+            result = _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell)
         return now.verify(result, anchors, solver.residual_tol) if fresh else result
 
     parts = [part(anchors[i : i + lanes], i) for i in range(0, num, lanes)]

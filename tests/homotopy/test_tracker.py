@@ -465,6 +465,21 @@ def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
     np.testing.assert_allclose(np.asarray(parts.value), np.asarray(whole.value), atol=1e-12)
     np.testing.assert_allclose(np.asarray(parts.residual), np.asarray(whole.residual), atol=1e-14)
 
+    # Two threads on the one device: two shares of 75 anchors (the parts' programs, 80
+    # lanes), tracked at the same time, each anchor with the answer of its part above.
+    sizes.clear()
+    calls.clear()
+    threaded = dh.track_batch(brown, anchors, threads=2, progress=lambda *a: calls.append(a))
+    assert sizes == [75, 75]
+    assert calls[-1] == (150, 150) and all(d <= 150 for d, _ in calls)
+    assert list(threaded.result_names()) == list(whole.result_names())
+    np.testing.assert_array_equal(
+        np.asarray(threaded.stats["num_jac"]), np.asarray(whole.stats["num_jac"])
+    )
+    np.testing.assert_allclose(np.asarray(threaded.value), np.asarray(whole.value), atol=1e-12)
+    with pytest.raises(ValueError, match="over 2 threads needs a linear solver without LAPACK"):
+        dh.track_batch(brown, anchors, solver=dh.NormalFlow(linear_solver=dh.LU()), threads=2)
+
 
 def test_a_batch_whose_results_cannot_fit_is_refused_before_any_work():
     # 10^12 anchors: a broadcast view (no memory), refused before it is copied.
@@ -591,6 +606,7 @@ class TestValidation:
             (dict(chunk=False), "`chunk` must be an integer"),
             (dict(width=2**31), "`width`"),
             (dict(devices=[]), "`devices` must name at least one device"),
+            (dict(threads=0), r"`threads` must be an integer in \[1, 2147483647\], got 0"),
         ],
     )
     def test_pool_sizes(self, kwargs, message):
