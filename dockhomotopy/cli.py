@@ -257,7 +257,7 @@ def _run_solve(ns) -> int:
     if ns.example in SOFT_EXAMPLES:
         meta["c"] = 1.0 if ns.c is None else ns.c
     report, _, _ = dh.timed_solve(
-        label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet
+        label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet, threads=ns.threads
     )
     if ns.json:
         print(report.to_json())
@@ -515,6 +515,14 @@ def _add_solve(p) -> None:
     )
     _common_options(
         p, _REPORT.DEFAULT_ANCHORS, f"number of random anchors (default {_REPORT.DEFAULT_ANCHORS})"
+    )
+    p.add_argument(
+        "--threads",
+        type=_positive_int,
+        default=1,
+        metavar="K",
+        help="track K even shares of the anchors at once, one host thread each (e.g. one per "
+        "CPU core; default 1); every anchor gets the answer it gets on one thread",
     )
     p.add_argument(
         "--json",

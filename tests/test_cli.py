@@ -78,6 +78,22 @@ def test_solve_json(solve_json):
     assert solutions[0]["t_f"] == pytest.approx(TF_BETA45, abs=1e-5)
 
 
+def test_solve_on_two_threads(solve_run):
+    # Shares of 8 anchors: the fixture's programs (and its xdist group). Every anchor
+    # reaches the cheapest root, the fixture's.
+    code, out, err = run(["solve", "--example", "1", "--anchors", "16", "--json", "--threads", "2"])
+    assert code == 0, err
+    payload = json.loads(out)
+    validate_output(payload, "report")
+    assert payload["anchors"] == 16 and payload["reached"] == 16
+    assert abs(payload["solutions"][0]["t_f"] - TF_BETA45) < 1e-5
+    best = solve_run[0]["solutions"][0]
+    assert abs(payload["solutions"][0]["cost"] - best["cost"]) <= 1e-12 * best["cost"]
+    code, out, err = run(["solve", "--example", "1", "--threads", "0"])
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert "--threads" in err and "expected an integer >= 1, got 0" in err
+
+
 def test_solve_shows_progress_unless_quiet(solve_run):
     # The bar goes to stderr: "compiling …" first, then paths finished over the total.
     _, err = solve_run
