@@ -24,14 +24,14 @@ OPTX_MAX_STEPS = 100
 
 
 def dockhomotopy_track(
-    problem, args, anchors, *, repeats: int = 2, devices=None, label="dockhomotopy"
+    problem, args, anchors, *, repeats: int = 2, devices=None, threads=1, label="dockhomotopy"
 ) -> Outcome:
     """`dh.track_batch` on the JAX shooting residual, default options, on `devices`
-    (default: the first device only, i.e. one core of a CPU)."""
+    (default: the first device only, i.e. one core of a CPU), `threads` per device."""
     anchors = jnp.asarray(anchors)
     devices = jax.devices()[:1] if devices is None else devices
     result, first, warm = timed(
-        lambda: dh.track_batch(problem.residual, anchors, args, devices=devices),
+        lambda: dh.track_batch(problem.residual, anchors, args, devices=devices, threads=threads),
         repeats=repeats,
     )
     counts = {k: v for k, v in result.counts().items() if v}

@@ -8,9 +8,10 @@ alternatives:
 
 - `example1`: Example 1, β = 45° (Problem 1, φ = q̇ᵀq̇, 9 unknowns): dockhomotopy
   `track_batch` on one core, and on all cores (`dockhomotopy-cores`: one host device per
-  core, `--cores`); `scipy.optimize.root` hybr and lm on the NumPy residual (finite-difference
-  Jacobians); optimistix Newton and Levenberg–Marquardt under `jax.vmap`; CasADi + IPOPT on
-  the same necessary conditions when `casadi` is installed.
+  core, `--cores`; `dockhomotopy-threads`: one device, `threads=` one per core, not with
+  `--quick` unless named by `--only`); `scipy.optimize.root` hybr and lm on the NumPy
+  residual (finite-difference Jacobians); optimistix Newton and Levenberg–Marquardt under
+  `jax.vmap`; CasADi + IPOPT on the same necessary conditions when `casadi` is installed.
 - `weighted`: Problem 1 with φ = q̇ᵀM(q)q̇ (curved extremals, 8 unknowns): dockhomotopy
   against scipy shooting (`solve_ivp` inside `root`, hybr). scipy gets fewer starts
   (`--weighted-scipy-anchors`); rates are per second, so they compare.
@@ -30,8 +31,8 @@ once, and each time is the method's best round, scipy's multistarts included (Ca
 the first round only; on the weighted problem dockhomotopy's time is the best of `--repeats` warm
 calls and scipy runs once: both are slow). A slow minute of a shared machine then slows one
 round of every method rather than every run of one, and does not decide a ratio.
-`--only` takes problem names and/or method names (dockhomotopy, scipy-hybr, scipy-lm,
-optimistix-newton, optimistix-lm, casadi-ipopt). Writes results/compare.json
+`--only` takes problem names and/or method names (dockhomotopy, dockhomotopy-threads,
+scipy-hybr, scipy-lm, optimistix-newton, optimistix-lm, casadi-ipopt). Writes results/compare.json
 (results/compare_quick.json with --quick) and prints Markdown tables.
 """
 
@@ -73,10 +74,16 @@ from benchmarks._numpy_residual import (  # noqa: E402
 
 PROBLEMS = ("example1", "weighted", "example3")
 # Methods that use every core; all others are one-core methods (see the module docstring).
-ALL_CORES = ("dockhomotopy-cores", "scipy-hybr-cores", "dockhomotopy-1-device-unpinned")
+ALL_CORES = (
+    "dockhomotopy-cores",
+    "dockhomotopy-threads",
+    "scipy-hybr-cores",
+    "dockhomotopy-1-device-unpinned",
+)
 METHODS = (
     "dockhomotopy",
     "dockhomotopy-cores",
+    "dockhomotopy-threads",
     "scipy-hybr",
     "scipy-hybr-cores",
     "scipy-lm",
@@ -100,6 +107,13 @@ def _selected(only: set[str] | None, problem: str, method: str, side: str = "bot
         return True
     wanted_methods = only & set(METHODS)
     return not wanted_methods or method in wanted_methods
+
+
+def _cores() -> int:
+    # The cores this process may run on.
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def _log(msg: str) -> None:
@@ -141,6 +155,17 @@ def run_example1(
             ),
         ),
         (
+            "dockhomotopy-threads",
+            lambda: dockhomotopy_track(
+                problem,
+                args,
+                anchors,
+                repeats=1,
+                threads=_cores(),
+                label=f"dockhomotopy-threads ({_cores()} threads, 1 device)",
+            ),
+        ),
+        (
             "dockhomotopy-1-device-unpinned",
             lambda: dockhomotopy_track(
                 problem, args, anchors, repeats=1, label="dockhomotopy-1-device-unpinned"
@@ -174,6 +199,8 @@ def run_example1(
             continue
         if name in ("dockhomotopy-cores", "scipy-hybr-cores") and len(jax.devices()) < 2:
             continue
+        if name == "dockhomotopy-threads" and (_cores() < 2 or (quick and name not in only)):
+            continue  # --quick: named with --only, or left out (one more set of programs)
         if name == "casadi-ipopt" and not casadi_available():
             notes.append(
                 "example1: casadi-ipopt skipped (casadi not installed: pip install casadi)"
@@ -271,7 +298,14 @@ def _ratios(sections: dict) -> dict:
     for name, rows in sections.items():
         r = ratio(rows, "dockhomotopy", "scipy-hybr")
         ratios[name] = {"dockhomotopy_over_scipy_hybr": r, "target": TARGETS.get(name)}
-        cores = next((x["method"] for x in rows if x["method"].startswith("dockhomotopy-")), None)
+        cores = next(
+            (x["method"] for x in rows if x["method"].startswith("dockhomotopy-cores")), None
+        )
+        threads = next(
+            (x["method"] for x in rows if x["method"].startswith("dockhomotopy-threads")), None
+        )
+        if threads:
+            ratios[name]["threads_over_one_core"] = ratio(rows, threads, "dockhomotopy")
         scipy_cores = next(
             (x["method"] for x in rows if x["method"].startswith("scipy-hybr-cores")), None
         )
@@ -299,6 +333,9 @@ def _print_tables(payload: dict) -> None:
         rcc = ratios[name].get("all_cores_over_scipy_hybr_all_cores")
         if rcc is not None:
             print(f"dockhomotopy on all cores / scipy-hybr on as many processes: {rcc:.3g}x")
+        rt = ratios[name].get("threads_over_one_core")
+        if rt is not None:
+            print(f"dockhomotopy on one thread per core / on one pinned core: {rt:.3g}x")
     for note in notes:
         print(f"\nnote: {note}")
 
