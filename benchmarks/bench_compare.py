@@ -8,7 +8,7 @@ alternatives:
 
 - `example1`: Example 1, β = 45° (Problem 1, φ = q̇ᵀq̇, 9 unknowns): dockhomotopy
   `track_batch` on one core, and on all cores (`dockhomotopy-cores`: one host device per
-  core, `--cores`; `dockhomotopy-threads`: one device, `threads=` one per core, not with
+  core, `--cores`; `dockhomotopy-threads`: one device, `--cores` threads, not with
   `--quick` unless named by `--only`); `scipy.optimize.root` hybr and lm on the NumPy
   residual (finite-difference Jacobians); optimistix Newton and Levenberg–Marquardt under
   `jax.vmap`; CasADi + IPOPT on the same necessary conditions when `casadi` is installed.
@@ -109,13 +109,6 @@ def _selected(only: set[str] | None, problem: str, method: str, side: str = "bot
     return not wanted_methods or method in wanted_methods
 
 
-def _cores() -> int:
-    # The cores this process may run on.
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
-
-
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -161,8 +154,9 @@ def run_example1(
                 args,
                 anchors,
                 repeats=1,
-                threads=_cores(),
-                label=f"dockhomotopy-threads ({_cores()} threads, 1 device)",
+                devices=jax.devices()[:1],
+                threads=len(jax.devices()),
+                label=f"dockhomotopy-threads ({len(jax.devices())} threads, 1 device)",
             ),
         ),
         (
@@ -197,9 +191,10 @@ def run_example1(
             # The same call as the "dockhomotopy" row, compiled again in this process.
             notes.append("--quick: dockhomotopy-1-device-unpinned left out (--only runs it)")
             continue
-        if name in ("dockhomotopy-cores", "scipy-hybr-cores") and len(jax.devices()) < 2:
-            continue
-        if name == "dockhomotopy-threads" and (_cores() < 2 or (quick and name not in only)):
+        if name in ("dockhomotopy-cores", "dockhomotopy-threads", "scipy-hybr-cores"):
+            if len(jax.devices()) < 2:
+                continue
+        if name == "dockhomotopy-threads" and quick and name not in only:
             continue  # --quick: named with --only, or left out (one more set of programs)
         if name == "casadi-ipopt" and not casadi_available():
             notes.append(
@@ -363,7 +358,8 @@ def _parser() -> argparse.ArgumentParser:
         "--cores",
         type=int,
         default=os.cpu_count() or 1,
-        help="host devices for dockhomotopy-cores (default: all cores)",
+        help="host devices for dockhomotopy-cores, and threads for dockhomotopy-threads "
+        "(default: all cores)",
     )
     parser.add_argument(
         "--no-pin",

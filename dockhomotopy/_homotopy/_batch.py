@@ -474,18 +474,17 @@ def track_batch(
         return now.verify(result, anchors, solver.residual_tol) if fresh else result
     num, n = anchors.shape
     lanes = default_max_lanes(n, solver.record) if max_lanes is None else max_lanes
+    # One host thread per slot: a device, `threads` times over; None for the default device
+    # alone, whose inputs stay as they are (the programs of a single thread).
+    alone = len(devices) == 1 and devices[0] == jax.devices()[0]
+    slots = [None if alone else device for device in devices for _ in range(threads)]
 
     def part(anchors, before):
         # `before`: the paths of the earlier parts, all ended.
         tell = None if progress is None else (lambda count: progress(before + count, num))
-        if len(devices) <= 1 and devices[0] == jax.devices()[0]:
-            if threads == 1:
-                result = run_tiers(solver, pinned, anchors, args, width, chunk, report=tell)
-            else:
-                slots = [None] * threads
-                result = _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell)
+        if slots == [None]:
+            result = run_tiers(solver, pinned, anchors, args, width, chunk, report=tell)
         else:
-            slots = [device for device in devices for _ in range(threads)]
             result = _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell)
         return now.verify(result, anchors, solver.residual_tol) if fresh else result
 
