@@ -1,5 +1,7 @@
 """The corrector's linear algebra: the written-out elimination against LAPACK and QR."""
 
+from fractions import Fraction
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -43,6 +45,20 @@ def test_gauss_solve_matches_lapack(index):
     assert 0 < float(rcond) <= 1 and 0 < float(rcond_lu) <= 1
 
 
+def _exact_solve(m, b):
+    # Gaussian elimination in exact rationals on the float64 entries, rounded once at the end.
+    n = len(m)
+    rows = [[Fraction(v) for v in m[i]] + [Fraction(v) for v in b[i]] for i in range(n)]
+    for k in range(n):
+        p = next(i for i in range(k, n) if rows[i][k] != 0)
+        rows[k], rows[p] = rows[p], rows[k]
+        for i in range(n):
+            if i != k and rows[i][k] != 0:
+                f = rows[i][k] / rows[k][k]
+                rows[i] = [a - f * c for a, c in zip(rows[i], rows[k])]
+    return np.array([[float(v / rows[i][i]) for v in rows[i][n:]] for i in range(n)])
+
+
 def test_gauss_solve_forward_error_on_an_ill_conditioned_matrix():
     # Gauss-Jordan's forward error is LU's (its residual may be larger): cond = 1e10.
     rng = np.random.default_rng(0)
@@ -52,10 +68,13 @@ def test_gauss_solve_forward_error_on_an_ill_conditioned_matrix():
     b = rng.normal(size=(10, 2))
     x, rcond = gauss_solve(jnp.asarray(m), jnp.asarray(b))
     x_lu, _ = lu_solve(jnp.asarray(m), jnp.asarray(b))
-    x_ref = np.linalg.solve(m, b)
+    # The reference is the exact solution of the rounded system, by rational arithmetic:
+    # against a LAPACK solve, LU's error can read 0 (the same kernel, the same rounding).
+    x_ref = _exact_solve(m, b)
     scale = np.abs(x_ref).max()
     err, err_lu = np.abs(x - x_ref).max() / scale, np.abs(x_lu - x_ref).max() / scale
-    assert err < 1e-5 and err < 100 * max(err_lu, 1e-16)
+    assert err_lu > 0  # the reference is not one of the two solvers
+    assert err < 1e-5 and err < 100 * err_lu
     assert float(rcond) < 1e-6
 
 
