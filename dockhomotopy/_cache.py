@@ -51,11 +51,15 @@ from pathlib import Path
 
 import jax
 
+from ._homotopy import _stored
+
 CACHE_ENV = "DOCKHOMOTOPY_CACHE"
 """The switch: `DOCKHOMOTOPY_CACHE=0` (or off, false, no) turns the cache off."""
 CACHE_DIR_ENV = "DOCKHOMOTOPY_CACHE_DIR"
 """Where the cache goes, instead of the user's cache directory."""
 
+PROGRAMS = "programs"
+"""The folder of the compile cache's directory that holds traced programs."""
 _OFF = ("0", "off", "false", "no")
 _ON = ("", "1", "on", "true", "yes")
 # JAX's default threshold; a different value was set by the user.
@@ -155,7 +159,12 @@ def setup(*, enabled: bool = True, warn: Callable[[str], None] | None = None) ->
         decided = _decided[0]
     user_dir = jax.config.jax_compilation_cache_dir
     if decided is None and user_dir and jax.config.jax_enable_compilation_cache:
-        return Path(user_dir)
+        decided = Path(user_dir)
+    # The traced programs go with the compiled ones, in a folder JAX's cache ignores (it
+    # reads only the `*-cache` files of its own directory): `_homotopy/_stored.py`.
+    switch = os.environ.get(CACHE_ENV, "").strip().lower()
+    keep = decided is not None and enabled and switch not in _OFF
+    _stored.use_directory(decided / PROGRAMS if keep else None)
     return decided
 
 

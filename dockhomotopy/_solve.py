@@ -25,6 +25,7 @@ from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
 from ._homotopy._results import TrackResult
+from ._homotopy._stored import stored_jit
 from ._ocp._bounds import Bounds
 from ._ocp._problem import DockingProblem
 from ._ocp._scaling import Scaling
@@ -159,7 +160,7 @@ class _Verdict(eqx.Module):
     admissible: jax.Array
 
 
-@eqx.filter_jit
+@stored_jit
 def _verify(problem: AbstractProblem, ws, args) -> tuple[jax.Array, _Verdict]:
     def one(w):
         return _Verdict(
@@ -175,7 +176,7 @@ def _verify(problem: AbstractProblem, ws, args) -> tuple[jax.Array, _Verdict]:
     return jnp.linalg.norm(verdict.residual, axis=1), verdict
 
 
-@eqx.filter_jit
+@stored_jit
 def _reduced_hessians(problem: AbstractProblem, ws, args):
     return jax.vmap(problem.reduced_hessian, in_axes=(0, None))(ws, args)
 

@@ -28,6 +28,7 @@ CHILD = textwrap.dedent(
     import jax.numpy as jnp
     from jax import monitoring
     import dockhomotopy as dh
+    from dockhomotopy._homotopy import _stored
 
     class Polar(dh.AbstractProblem):
         @property
@@ -64,6 +65,8 @@ CHILD = textwrap.dedent(
         "jax_directory": jax.config.jax_compilation_cache_dir,
         "min_compile_time": jax.config.jax_persistent_cache_min_compile_time_secs,
         "results": results,
+        "programs": _stored.counts(),
+        "programs_directory": str(_stored.directory()),
         **counts,
     }))
     """
@@ -93,16 +96,28 @@ def _child(mode: str, **env) -> dict:
 def test_a_second_process_loads_every_program_from_the_cache(tmp_path):
     cache = tmp_path / "cache"
     first = _child("solve", DOCKHOMOTOPY_CACHE_DIR=str(cache))
-    written = sorted(p.name for p in cache.iterdir() if not p.name.startswith("."))
+
+    def entries(folder):
+        return sorted(p.name for p in folder.iterdir() if p.is_file() and p.name[0] != ".")
+
+    written, traced = entries(cache), entries(cache / "programs")
     assert first["directory"] == str(cache)
     assert first["min_compile_time"] == 0.0
     assert first["requests"] > 5
     # Every program compiled was stored: none calls back into Python, none was too quick.
     assert len(written) == first["requests"] - first["hits"]
+    # The tracker's three programs (start, a tier of the pool, finish) were kept as traced,
+    # the map a user's problem inside the package's homotopy (its fingerprint is in the
+    # key). The verification of the answers is not: its argument is the user's problem
+    # class itself, code the key cannot see (`_homotopy/_stored.py`).
+    assert first["programs_directory"] == str(cache / "programs")
+    assert first["programs"] == {"loaded": 0, "stored": 3, "not_stored": 1}
+    assert len(traced) == 3
     second = _child("solve", DOCKHOMOTOPY_CACHE_DIR=str(cache))
+    assert second["programs"] == {"loaded": 3, "stored": 0, "not_stored": 1}
     assert second["requests"] == first["requests"]
     assert second["hits"] == second["requests"]  # nothing compiled again
-    assert sorted(p.name for p in cache.iterdir() if not p.name.startswith(".")) == written
+    assert entries(cache) == written and entries(cache / "programs") == traced
     assert second["results"] == first["results"]
     assert first["results"]["max_steps_reached"] >= 1
     assert first["results"]["successful"] >= 1
@@ -114,6 +129,7 @@ def test_turned_off_nothing_is_stored(tmp_path):
     assert out["directory"] == "None" and out["jax_directory"] is None
     assert out["requests"] >= 1 and out["hits"] == 0
     assert out["min_compile_time"] == 1.0  # JAX's own default, untouched
+    assert out["programs_directory"] == "None"
     assert not cache.exists()
 
 

@@ -40,6 +40,7 @@ from ._maps import AbstractHomotopy
 from ._memory import check_fits, default_max_lanes
 from ._options import INT32_MAX
 from ._results import TrackResult
+from ._stored import stored_jit
 from ._track import as_solver, prepare
 
 
@@ -186,7 +187,7 @@ def run_pool(solver, homotopy, anchors, args, width: int, chunk: int) -> TrackRe
     return jax.tree_util.tree_map(lambda x: x[:num], result)
 
 
-@eqx.filter_jit
+@stored_jit
 def _advance_tier(
     solver, homotopy, anchors, args, states, queue, count, width, chunk, stop_below, pool, rounds
 ):
@@ -211,8 +212,8 @@ class Stopped(Exception):
     """A batch stopped because another part of it was interrupted."""
 
 
-_start_jit = eqx.filter_jit(start)
-_finish_jit = eqx.filter_jit(finish)
+_start_jit = stored_jit(start)
+_finish_jit = stored_jit(finish)
 _run_pool_jit = eqx.filter_jit(run_pool)
 
 # Each tier of the pool is this many times narrower than the one before, and the narrowest

@@ -1,0 +1,304 @@
+"""Traced programs kept on disk: a warm process loads them instead of tracing them again.
+
+JAX's persistent compilation cache (`dockhomotopy._cache`) skips XLA's compile in a second
+process, but not the tracing to a jaxpr and the lowering to StableHLO that come before it:
+for Example 1 about 1.8 s of a warm 4 s command (`benchmarks/README.md`, "Session 13").
+`stored_jit(fun)` is `eqx.filter_jit(fun)` that also keeps each program it traces as a
+serialized `jax.export.Exported`, in the directory `use_directory` names (the compile
+cache's `programs/` folder; none: plain `eqx.filter_jit`). A later process with the same key
+deserializes it (milliseconds), and JAX's compile cache then supplies the executable.
+
+The key is a digest of everything the trace depends on:
+
+- the program (the function's module and qualified name), the text of every module of this
+  package, and the versions of JAX, jaxlib, equinox, lineax, optimistix and diffrax, the x64
+  flag and `EQX_ON_ERROR`;
+- the arguments: for each array its shape, dtype and weak type (values are inputs of the
+  program); for everything else (`eqx.filter_jit`'s static part) its value, spelled out by
+  `_tokens`: numbers and strings by `repr`, containers and `eqx.Module`s field by field,
+  functions and classes by module and qualified name, with the contents of their closures
+  and defaults (arrays there are constants of the program: by their bytes).
+
+A function or class from outside this package and the JAX libraries is code the key cannot
+see, so a program whose arguments hold one is not stored (plain `eqx.filter_jit`), with one
+exception: the user's map inside a `Pinned` homotopy, which carries the fingerprint of the
+map's current trace (`_fresh.py`). A map whose Python changed traces differently, gets
+another fingerprint, and so another key. What a fingerprint cannot see (a custom derivative
+rule that changed while its function did not) can at worst steer a path: each answer is
+still checked against a fresh trace of the map, outside these programs.
+
+Anything unusual falls back to `eqx.filter_jit` and the run goes on: an argument the key
+cannot spell, a program `jax.export` refuses (one that calls back into Python), an entry that
+cannot be read or written. `counts()` says how often each happened in this process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import hashlib
+import importlib.metadata
+import os
+import pickle
+import tempfile
+import threading
+import types
+from collections import OrderedDict
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import numpy as np
+
+# The libraries whose code a key covers by their versions (and this package by its text).
+_COVERED = ("dockhomotopy", "jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax")
+_BUILTIN = ("builtins", "math", "operator", "numpy", "jaxtyping", "typing", "functools")
+_FORMAT = 1  # of an entry on disk; a change starts the store afresh
+_MEMO = 64  # programs of one function kept in memory
+
+_lock = threading.Lock()
+_directory: list[Path | None] = [None]
+_counts = {"loaded": 0, "stored": 0, "not_stored": 0}
+
+
+_EMPTY = object()
+
+
+class _Unkeyable(Exception):
+    pass
+
+
+def use_directory(directory: Path | None) -> None:
+    """Keep programs in `directory` (created when first written); None: keep none."""
+    _directory[0] = None if directory is None else Path(directory)
+
+
+def directory() -> Path | None:
+    """Where programs are kept now (None: nowhere)."""
+    return _directory[0]
+
+
+def counts() -> dict[str, int]:
+    """This process's programs so far: `loaded` from disk, `stored` (traced, then written),
+    and `not_stored` (calls left to plain `eqx.filter_jit`: see the module docstring). A
+    program met again in the same process is not counted again."""
+    return dict(_counts)
+
+
+@functools.cache
+def _environment() -> str:
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.blake2b(str(_FORMAT).encode(), digest_size=20)
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    for name in _COVERED[1:]:
+        try:
+            digest.update(f"{name}={importlib.metadata.version(name)}".encode())
+        except importlib.metadata.PackageNotFoundError:
+            digest.update(f"{name}=?".encode())
+    return digest.hexdigest()
+
+
+def _trusted(obj) -> bool:
+    root = (getattr(obj, "__module__", None) or "").split(".")[0]
+    return root in _COVERED or root in _BUILTIN
+
+
+def _bytes(x) -> str:
+    x = np.asarray(x)
+    return hashlib.blake2b(np.ascontiguousarray(x).tobytes(), digest_size=16).hexdigest()
+
+
+def _tokens(x, out: list, *, top: bool, pinned: bool) -> None:
+    # `top`: an argument's own leaves (arrays are inputs: their avals), not a closure's
+    # (arrays are constants: their values). `pinned`: inside a fingerprinted homotopy.
+    from ._fresh import Pinned
+    from ._maps import AbstractHomotopy
+
+    add = out.append
+    if isinstance(x, (jax.Array, np.ndarray, np.generic)) and not isinstance(x, jax.core.Tracer):
+        aval = jax.typeof(x)
+        add(("array", aval.shape, aval.dtype.str, bool(getattr(aval, "weak_type", False))))
+        if not top:
+            add(_bytes(x))
+    elif isinstance(x, jax.core.Tracer):
+        raise _Unkeyable("a traced value")
+    elif x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
+        add((type(x).__name__, repr(x)))
+    elif isinstance(x, enum.Enum):
+        add(("enum", type(x).__module__, type(x).__qualname__, x.name))
+    elif isinstance(x, (np.dtype, jax.ShapeDtypeStruct)):
+        add(("dtype", repr(x)))
+    elif isinstance(x, (tuple, list)):
+        add((type(x).__name__, len(x)))
+        for item in x:
+            _tokens(item, out, top=top, pinned=pinned)
+    elif isinstance(x, dict):
+        add(("dict", len(x)))
+        for k in sorted(x, key=repr):
+            _tokens(k, out, top=False, pinned=pinned)
+            _tokens(x[k], out, top=top, pinned=pinned)
+    elif isinstance(x, eqx.Module):
+        cls = type(x)
+        # A homotopy of the user's own is code the fingerprint does not see (its map at
+        # alpha < 1); the user's problem or map inside a package homotopy is.
+        if not (_trusted(cls) or (pinned and not isinstance(x, AbstractHomotopy))):
+            raise _Unkeyable(f"{cls.__module__}.{cls.__qualname__}")
+        add(("module", cls.__module__, cls.__qualname__))
+        inner = pinned or (isinstance(x, Pinned) and bool(x.fingerprint))
+        for field in dataclasses.fields(x):
+            add(field.name)
+            _tokens(getattr(x, field.name, None), out, top=top, pinned=inner)
+    elif isinstance(x, functools.partial):
+        add("partial")
+        _tokens((x.func, x.args, x.keywords), out, top=False, pinned=pinned)
+    elif isinstance(x, types.MethodType):
+        add("method")
+        _tokens((x.__func__, x.__self__), out, top=top, pinned=pinned)
+    elif isinstance(x, type):
+        if not (_trusted(x) or pinned):
+            raise _Unkeyable(f"{x.__module__}.{x.__qualname__}")
+        add(("class", x.__module__, x.__qualname__))
+    elif isinstance(x, types.FunctionType):
+        if not (_trusted(x) or pinned):
+            raise _Unkeyable(f"{x.__module__}.{x.__qualname__}")
+        add(("function", x.__module__, x.__qualname__))
+        cells = [c.cell_contents for c in (x.__closure__ or ()) if _filled(c)]
+        _tokens((cells, x.__defaults__, x.__kwdefaults__), out, top=False, pinned=pinned)
+    elif isinstance(x, types.BuiltinFunctionType) or (callable(x) and _trusted(type(x))):
+        if isinstance(x, types.BuiltinFunctionType):
+            add(("builtin", getattr(x, "__module__", ""), getattr(x, "__qualname__", repr(x))))
+        else:  # a JAX or equinox callable object (a jitted or wrapped function, a ufunc)
+            wrapped = getattr(x, "__wrapped__", None)
+            if wrapped is None:
+                raise _Unkeyable(type(x).__qualname__)
+            add(("wrapper", type(x).__module__, type(x).__qualname__))
+            _tokens(wrapped, out, top=False, pinned=pinned)
+    else:
+        raise _Unkeyable(type(x).__qualname__)
+
+
+def _filled(cell) -> bool:
+    try:
+        return cell.cell_contents is not _EMPTY
+    except ValueError:  # a cell not yet assigned
+        return False
+
+
+def _key(fun, args, kwargs) -> str:
+    out: list = [_environment(), fun.__module__, fun.__qualname__]
+    out.append(("x64", bool(jax.config.jax_enable_x64), os.environ.get("EQX_ON_ERROR", "")))
+    out.append(("backend", jax.default_backend()))
+    _tokens((args, kwargs), out, top=True, pinned=False)
+    return hashlib.blake2b(repr(out).encode(), digest_size=20).hexdigest()
+
+
+def _example(tree):
+    # The output's structure, picklable: arrays as their avals, the static rest as it is.
+    return jax.tree_util.tree_map(
+        lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype) if eqx.is_array(x) else x, tree
+    )
+
+
+class _Program:
+    # One stored program: the deserialized export, called under `jax.jit`, and the output's
+    # structure.
+    def __init__(self, exported, example):
+        self.call = jax.jit(exported.call)
+        self.leaves, self.treedef = jax.tree_util.tree_flatten(example)
+
+    def __call__(self, leaves):
+        outputs = iter(self.call(*leaves))
+        return jax.tree_util.tree_unflatten(
+            self.treedef,
+            [next(outputs) if isinstance(x, jax.ShapeDtypeStruct) else x for x in self.leaves],
+        )
+
+
+def _load(path: Path) -> _Program | None:
+    try:
+        with open(path, "rb") as f:
+            blob, example = pickle.load(f)
+        return _Program(jax.export.deserialize(blob), example)
+    except FileNotFoundError:
+        return None
+    except Exception:  # a damaged or foreign entry: trace again (and overwrite it)
+        return None
+
+
+def _export(fun, args, kwargs, leaves, treedef, static):
+    box = {}
+
+    def flat(*leaves):
+        dynamic = jax.tree_util.tree_unflatten(treedef, leaves)
+        a, k = eqx.combine(dynamic, static)
+        out = fun(*a, **k)
+        box["example"] = _example(out)
+        return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
+
+    avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
+    exported = jax.export.export(jax.jit(flat))(*avals)
+    return exported, box["example"]
+
+
+def _save(path: Path, exported, example) -> None:
+    try:
+        blob = pickle.dumps((exported.serialize(), example))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, delete=False, prefix=".new-") as f:
+            f.write(blob)
+        os.replace(f.name, path)  # whole or not at all, for a process reading it now
+    except Exception:
+        pass  # not kept: the next process traces it again
+
+
+def stored_jit(fun):
+    """`eqx.filter_jit(fun)`, whose traced programs are kept on disk while `use_directory`
+    names a directory (see the module docstring). Under a trace (inside `jit`, `grad` or
+    `vmap`) it is `eqx.filter_jit(fun)` alone."""
+    jitted = eqx.filter_jit(fun)
+    memo: OrderedDict[str, _Program] = OrderedDict()  # the newest `_MEMO` programs
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        where = _directory[0]
+        if where is None:
+            return jitted(*args, **kwargs)
+        dynamic, static = eqx.partition((args, kwargs), eqx.is_array)
+        leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+        try:
+            if any(isinstance(x, jax.core.Tracer) for x in leaves):
+                raise _Unkeyable("under a trace")
+            key = _key(fun, args, kwargs)
+        except _Unkeyable:
+            with _lock:
+                _counts["not_stored"] += 1
+            return jitted(*args, **kwargs)
+        program = memo.get(key)
+        if program is not None:
+            memo.move_to_end(key)
+        else:
+            path = where / f"{key}.exported"
+            program = _load(path)
+            if program is not None:
+                counted = "loaded"
+            else:
+                try:
+                    exported, example = _export(fun, args, kwargs, leaves, treedef, static)
+                except Exception:  # refused by jax.export (a host callback): plain jit
+                    with _lock:
+                        _counts["not_stored"] += 1
+                    return jitted(*args, **kwargs)
+                _save(path, exported, example)
+                program, counted = _Program(exported, example), "stored"
+            with _lock:
+                _counts[counted] += 1
+            memo[key] = program
+            if len(memo) > _MEMO:
+                memo.popitem(last=False)
+        return program(leaves)
+
+    call.jitted = jitted
+    return call

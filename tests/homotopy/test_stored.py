@@ -1,0 +1,95 @@
+"""Traced programs kept on disk (`_homotopy/_stored.py`): what goes into the key, what is
+never stored, and a damaged entry."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dockhomotopy as dh
+from dockhomotopy._homotopy import _stored
+from dockhomotopy._homotopy._fresh import Pinned
+
+
+def users_map(w, args):
+    return w**3 - args
+
+
+class UsersHomotopy(dh.AbstractHomotopy):
+    def __call__(self, alpha, w, a, args):
+        return alpha * (w**3 - args) + (1 - alpha) * (w - a)
+
+
+def key(*args, **kwargs):
+    return _stored._key(key, args, kwargs)
+
+
+def test_the_key_follows_the_static_arguments_and_the_avals():
+    pinned = Pinned(dh.FixedPointHomotopy(users_map), "print-1")
+    a = jnp.zeros(3)
+    base = key(dh.NormalFlow(), pinned, a)
+    assert key(dh.NormalFlow(), pinned, a) == base  # deterministic
+    assert key(dh.NormalFlow(), pinned, a + 1) == base  # array values are inputs
+    assert key(dh.NormalFlow(), pinned, jnp.zeros(4)) != base
+    assert key(dh.NormalFlow(), pinned, jnp.zeros(3, jnp.float32)) != base
+    assert key(dh.NormalFlow(max_steps=7), pinned, a) != base
+    assert key(dh.NormalFlow(), Pinned(dh.FixedPointHomotopy(users_map), "print-2"), a) != base
+    assert key(dh.NormalFlow(), pinned, a, width=8) != key(dh.NormalFlow(), pinned, a, width=16)
+
+
+def test_constants_in_closures_are_keyed_by_value():
+    def closing_over(c):
+        return lambda w, args: w - c
+
+    keys = {key(Pinned(dh.FixedPointHomotopy(closing_over(c)), "f")) for c in (1.0, 2.0)}
+    assert len(keys) == 2
+    arrays = [np.arange(3.0), np.arange(3.0) + 1e-12]
+    keys = {key(Pinned(dh.FixedPointHomotopy(closing_over(c)), "f")) for c in arrays}
+    assert len(keys) == 2
+
+
+@pytest.mark.parametrize(
+    "unkeyable",
+    [
+        dh.FixedPointHomotopy(users_map),  # the user's code, without a fingerprint
+        Pinned(UsersHomotopy(), "f"),  # the user's homotopy: its alpha < 1 is not traced
+        object(),
+    ],
+)
+def test_what_the_key_cannot_see_is_not_stored(unkeyable):
+    with pytest.raises(_stored._Unkeyable):
+        key(dh.NormalFlow(), unkeyable)
+
+
+@pytest.fixture
+def store(tmp_path):
+    saved = _stored.directory()
+    _stored.use_directory(tmp_path)
+    yield tmp_path
+    _stored.use_directory(saved)
+
+
+def double(x, *, scale):
+    return {"y": scale * x, "n": 3}
+
+
+def test_a_program_is_stored_loaded_and_a_damaged_entry_traced_again(store):
+    x = jnp.arange(4.0)
+    before = _stored.counts()
+
+    def counted():
+        now = _stored.counts()
+        return {k: now[k] - before[k] for k in now}
+
+    out = _stored.stored_jit(double)(x, scale=2.0)
+    assert counted() == {"loaded": 0, "stored": 1, "not_stored": 0}
+    assert out["n"] == 3 and np.array_equal(out["y"], 2 * np.arange(4.0))
+    (entry,) = store.iterdir()
+    again = _stored.stored_jit(double)(x + 1, scale=2.0)  # a new process's first call
+    assert counted() == {"loaded": 1, "stored": 1, "not_stored": 0}
+    assert np.array_equal(again["y"], 2 * np.arange(1.0, 5.0))
+    entry.write_bytes(b"not a program")
+    healed = _stored.stored_jit(double)(x, scale=2.0)
+    assert counted() == {"loaded": 1, "stored": 2, "not_stored": 0}
+    assert np.array_equal(healed["y"], out["y"]) and entry.read_bytes() != b"not a program"
+    _stored.stored_jit(double)(x, scale=3.0)  # another static value: another program
+    assert counted()["stored"] == 3 and len(list(store.iterdir())) == 2
