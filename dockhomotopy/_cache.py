@@ -34,6 +34,11 @@ before. Only `track(..., throw=True)` raises, from a small check made after the 
 tracker has run; that check is not stored (it compiles in milliseconds) and the tracker is.
 `EQX_ON_ERROR` is left as the user set it.
 
+Traced programs: the compile cache skips XLA's compile, not the tracing and lowering before
+it (about half of a warm command's time). So the same directory's `programs/` folder keeps
+the tracker's programs as traced (`_homotopy/_stored.py`, `jax.export`), on and off with the
+compile cache: a warm process loads them instead of tracing again.
+
 JAX's cache key includes the cache directory's path (through an XLA option JAX sets from
 it), so moving the cache starts it afresh. The cache is not pruned: delete the directory to
 reclaim its space (a few MB per problem and anchor count).
