@@ -301,6 +301,9 @@ def _ratios(sections: dict) -> dict:
         )
         if threads:
             ratios[name]["threads_over_one_core"] = ratio(rows, threads, "dockhomotopy")
+            # What a plain process gets by default (`track_batch`'s `auto_threads`: one
+            # thread per core on its one CPU device), against scipy on one core.
+            ratios[name]["threads_over_scipy_hybr_one_core"] = ratio(rows, threads, "scipy-hybr")
         scipy_cores = next(
             (x["method"] for x in rows if x["method"].startswith("scipy-hybr-cores")), None
         )
@@ -331,6 +334,12 @@ def _print_tables(payload: dict) -> None:
         rt = ratios[name].get("threads_over_one_core")
         if rt is not None:
             print(f"dockhomotopy on one thread per core / on one pinned core: {rt:.3g}x")
+        rts = ratios[name].get("threads_over_scipy_hybr_one_core")
+        if rts is not None:
+            print(
+                "dockhomotopy on one thread per core (the default on one CPU device) / "
+                f"scipy-hybr on one core: {rts:.3g}x"
+            )
     for note in notes:
         print(f"\nnote: {note}")
 

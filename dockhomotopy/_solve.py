@@ -240,7 +240,7 @@ def solve(
     classify: bool = True,
     width: int = 64,
     devices=None,
-    threads: int = 1,
+    threads: int | None = None,
     homotopy: str = "auto",
     scaling: Scaling | bool | str | None = "auto",
     bounds: Bounds | None = None,
@@ -284,7 +284,9 @@ def solve(
     - `residual_tol`: the largest ||F(w)|| of a verified solution.
     - `classify`: run the second-order check on each distinct solution.
     - `width`, `devices`, `threads`: as for `track_batch` (batches spread over all
-        devices; `threads=K` tracks K shares at once on each, e.g. one per CPU core).
+        devices; `threads=K` tracks K shares at once on each; by default one per CPU
+        core where the problem's map makes no LAPACK call, with 256 anchors each at
+        least; `threads=1` tracks on the calling thread alone).
     - `meta`: entries for the report's metadata block (`SolveReport.meta`), e.g. the
         command, example and seed that ran it, or the `anchor_box` explicit `anchors`
         were drawn from.
@@ -310,7 +312,7 @@ def solve(
     executor = as_executor(executor)
     if executor is not None and devices is not None:
         raise ValueError("solve: `devices` is for a local run; give it or `executor`, not both")
-    if executor is not None and threads != 1:
+    if executor is not None and threads is not None:
         raise ValueError("solve: `threads` is for a local run; give it or `executor`, not both")
     check_progress(progress)
     anchors_given = anchors is not None

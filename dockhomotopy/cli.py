@@ -519,10 +519,11 @@ def _add_solve(p) -> None:
     p.add_argument(
         "--threads",
         type=_positive_int,
-        default=1,
+        default=None,
         metavar="K",
-        help="track K even shares of the anchors at once, one host thread each (e.g. one per "
-        "CPU core; default 1); every anchor gets the answer it gets on one thread",
+        help="track K even shares of the anchors at once, one host thread each (default: one "
+        "per CPU core, 256 anchors each at least, where the map makes no LAPACK call; 1 "
+        "keeps one thread); every anchor gets the answer it gets on one thread",
     )
     p.add_argument(
         "--json",

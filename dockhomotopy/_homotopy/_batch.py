@@ -18,6 +18,7 @@ threads (on one CPU device: K cores, with the programs of a single thread).
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -313,7 +314,11 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
     # driven from its own host thread (JAX releases the GIL while a program runs). A slot
     # is a device the share is placed on, or None: the default device, with the inputs as
     # they are, so that the share runs the programs a single thread would.
-    shares = [idx for idx in np.array_split(np.arange(anchors.shape[0]), len(slots)) if idx.size]
+    # Contiguous shares, cut and joined on the host: no program of their own to compile.
+    sizes = [len(i) for i in np.array_split(np.arange(anchors.shape[0]), len(slots))]
+    bounds = np.cumsum([0, *sizes])
+    shares = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    host_anchors = np.asarray(anchors)
     dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
 
     stop = threading.Event()
@@ -333,10 +338,10 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
     def run(i):
         device = slots[i]
         if device is None:
-            share = anchors[shares[i]]
+            share = jnp.asarray(host_anchors[shares[i]])
             return run_tiers(solver, homotopy, share, args, width, chunk, stop, share_report(i))
         with jax.default_device(device):  # thread-local: the pools' own arrays live here
-            share = jax.device_put(anchors[shares[i]], device)
+            share = jax.device_put(host_anchors[shares[i]], device)
             hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
             return run_tiers(solver, hom, share, args_i, width, chunk, stop, share_report(i))
 
@@ -352,11 +357,12 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     home = slots[0]
-    if home is None:
-        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
-    return jax.tree_util.tree_map(
-        lambda *xs: jnp.concatenate([jax.device_put(x, home) for x in xs]), *parts
-    )
+
+    def join(*xs):
+        joined = np.concatenate([np.asarray(x) for x in xs])
+        return jnp.asarray(joined) if home is None else jax.device_put(joined, home)
+
+    return jax.tree_util.tree_map(join, *parts)
 
 
 def _pool_size(name: str, value) -> int:
@@ -366,6 +372,50 @@ def _pool_size(name: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= INT32_MAX:
         raise ValueError(f"`{name}` must be an integer in [1, {INT32_MAX}], got {value!r}")
     return value
+
+
+THREADS_ENV = "DOCKHOMOTOPY_THREADS"
+"""`DOCKHOMOTOPY_THREADS=K` sets the threads of a call that names none (1: the opt-out)."""
+
+# The fewest anchors per thread of the automatic choice: below it a second thread costs
+# more than it brings (`benchmarks/README.md`, "Session 13").
+MIN_SHARE = 256
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask, where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def _threads_env() -> int | None:
+    text = os.environ.get(THREADS_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise ValueError(f"{THREADS_ENV} must be an integer >= 1, got {text!r}")
+    return value
+
+
+def auto_threads(solver, fresh_map, devices, num: int, n1: int) -> int:
+    """The threads `track_batch` uses where none are named: one per usable core, on a
+    single CPU device, with at least `MIN_SHARE` anchors each, and only where neither the
+    linear solver nor the map (`FreshMap.uses_lapack`) calls LAPACK; else 1. Several
+    devices (or a GPU) get one thread each."""
+    if len(devices) != 1 or devices[0].platform != "cpu" or fresh_map is None:
+        return 1
+    threads = min(usable_cores(), num // MIN_SHARE)
+    if threads < 2:
+        return 1
+    linear_solver = getattr(solver, "linear_solver", None)
+    if not isinstance(linear_solver, AbstractLinearSolver) or linear_solver.uses_lapack(n1):
+        return 1
+    return 1 if fresh_map.uses_lapack() else threads
 
 
 def _check_devices(solver, n1, devices, threads):
@@ -397,7 +447,7 @@ def track_batch(
     fresh: bool = True,
     max_lanes: int | None = None,
     progress: Callable[[int, int], None] | None = None,
-    threads: int = 1,
+    threads: int | None = None,
 ) -> TrackResult:
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
@@ -423,9 +473,13 @@ def track_batch(
     - `threads`: host threads per device, each tracking an even share of the device's
         anchors in its own pools, at the same time: on one CPU device, `threads=K` uses K
         cores with the programs one thread compiles (host devices compile every program
-        once per device), and each anchor gets the answer it gets alone, bitwise. Default
-        1. Not used under `jit` or `grad`. As with several devices, on a CPU the linear
-        solver must then make no LAPACK call, and so should the map.
+        once per device), and each anchor gets the answer it gets alone, bitwise. As with
+        several devices, on a CPU the linear solver must then make no LAPACK call, and so
+        should the map. Default (None): `$DOCKHOMOTOPY_THREADS` if set, else
+        `auto_threads`: on a single CPU device, one thread per core this process may use,
+        with at least 256 anchors each, where neither the linear solver nor the map's
+        trace calls LAPACK; else 1. `threads=1` (or `DOCKHOMOTOPY_THREADS=1`) keeps the
+        batch on the calling thread. Not used under `jit` or `grad`.
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
         consecutive parts of this size, with the same result lane for lane, so that its
         memory stays bounded (most of a lane's memory is the end game's Jacobians).
@@ -448,7 +502,8 @@ def track_batch(
     width, chunk = _pool_size("width", width), _pool_size("chunk", chunk)
     if max_lanes is not None:
         max_lanes = _pool_size("max_lanes", max_lanes)
-    threads = _pool_size("threads", threads)
+    threads = _threads_env() if threads is None else _pool_size("threads", threads)
+    named = threads is not None  # else chosen below, once the map is traced
     if progress is not None and not callable(progress):
         raise ValueError(f"`progress` must be a function or None, got {progress!r}")
     solver = as_solver(solver, options)
@@ -460,11 +515,14 @@ def track_batch(
     devices = tuple(jax.devices() if devices is None else devices)
     if not devices:
         raise ValueError("`devices` must name at least one device (None: all of them)")
-    _check_devices(solver, anchors.shape[1] + 1, devices, threads)
+    _check_devices(solver, anchors.shape[1] + 1, devices, threads if named else 1)
     traced = any(
         isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
     )
     now = FreshMap(hom, anchors.shape[1], args) if fresh else None
+    if not named:
+        num_anchors, n1 = anchors.shape[0], anchors.shape[1] + 1
+        threads = 1 if traced else auto_threads(solver, now, devices, num_anchors, n1)
     pinned = now.pin(hom) if fresh else hom
     # Under jit or grad the host cannot look at the lanes between pools: single pools.
     if traced:

@@ -41,6 +41,28 @@ from ._results import RESULTS, TrackResult
 # to the next without the computation changing.
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 
+# Primitives that a CPU runs as jaxlib's LAPACK (or BLAS) kernels, which must not run from
+# several host threads at once (`track_batch`'s `threads`).
+_LAPACK = frozenset(
+    {
+        "cholesky",
+        "cholesky_update",
+        "eig",
+        "eigh",
+        "geqp3",
+        "geqrf",
+        "hessenberg",
+        "householder_product",
+        "lu",
+        "qr",
+        "schur",
+        "svd",
+        "triangular_solve",
+        "tridiagonal",
+        "tridiagonal_solve",
+    }
+)
+
 # Compiled checks of fresh traces, by fingerprint (the oldest are dropped).
 _CHECKERS: OrderedDict = OrderedDict()
 _MAX_CHECKERS = 64
@@ -91,6 +113,19 @@ def _fingerprint(closed) -> str | None:
     return digest.hexdigest()
 
 
+def _primitives(jaxpr, seen: set) -> set:
+    # Every primitive of `jaxpr` and of the jaxprs in its equations' parameters.
+    for eqn in jaxpr.eqns:
+        seen.add(eqn.primitive.name)
+        for param in eqn.params.values():
+            for sub in param if isinstance(param, (tuple, list)) else (param,):
+                if isinstance(sub, jex.core.ClosedJaxpr):
+                    _primitives(sub.jaxpr, seen)
+                elif isinstance(sub, jex.core.Jaxpr):
+                    _primitives(sub, seen)
+    return seen
+
+
 def _output_error(o, n: int) -> Exception | None:
     if not isinstance(o, jax.ShapeDtypeStruct):
         return TypeError(f"F(w) must return a single array, got {type(o)}")
@@ -130,6 +165,12 @@ class FreshMap:
         if error is not None:
             raise error
         self.fingerprint = _fingerprint(self.closed)
+
+    def uses_lapack(self) -> bool:
+        """Whether the map's trace holds a primitive that a CPU runs as a LAPACK or BLAS
+        kernel (LU, QR, Cholesky, eigen- and singular values, triangular solves), its
+        nested jaxprs (loops, conditionals, the primal of a custom derivative) included."""
+        return bool(_primitives(self.closed.jaxpr, set()) & _LAPACK)
 
     def pin(self, homotopy: AbstractHomotopy) -> AbstractHomotopy:
         """`homotopy`, keyed for compilation by this trace's fingerprint."""

@@ -257,47 +257,96 @@ def _save(path: Path, exported, example) -> None:
 def stored_jit(fun):
     """`eqx.filter_jit(fun)`, whose traced programs are kept on disk while `use_directory`
     names a directory (see the module docstring). Under a trace (inside `jit`, `grad` or
-    `vmap`) it is `eqx.filter_jit(fun)` alone."""
+    `vmap`) it is `eqx.filter_jit(fun)` alone.
+
+    Host threads that call one program for the first time at once (`track_batch`'s
+    `threads`) trace and compile it once: the first compiles it (`lower().compile()`,
+    which fills JAX's in-memory caches) while the others wait, and then all run it."""
     jitted = eqx.filter_jit(fun)
     memo: OrderedDict[str, _Program] = OrderedDict()  # the newest `_MEMO` programs
+    ready: set = set()  # the programs compiled in this process, by key
+    locks: dict = {}
+
+    def once(key, compile_) -> None:
+        if key in ready:
+            return
+        with _lock:
+            lock = locks.setdefault(key, threading.Lock())
+        with lock:
+            if key not in ready:
+                compile_()
+                ready.add(key)
+
+    def plain(args, kwargs, leaves, treedef, static):
+        # eqx.filter_jit's own key: the arrays' avals and the static rest, hashed.
+        try:
+            avals = tuple((x.shape, x.dtype, jax.typeof(x).weak_type) for x in leaves)
+            key = (
+                treedef,
+                avals,
+                jax.tree_util.tree_structure(static),
+                tuple(jax.tree_util.tree_leaves(static)),
+            )
+            hash(key)
+        except TypeError:
+            return jitted(*args, **kwargs)
+        once(key, lambda: jitted.lower(*args, **kwargs).compile())
+        return jitted(*args, **kwargs)
+
+    def stored(key, path, args, kwargs, leaves, treedef, static) -> _Program | None:
+        # The program of `key`, from memory, from disk, or traced and written.
+        program = _load(path)
+        if program is not None:
+            counted = "loaded"
+        else:
+            try:
+                exported, example = _export(fun, args, kwargs, leaves, treedef, static)
+            except Exception:  # refused by jax.export (a host callback): plain jit
+                return None
+            _save(path, exported, example)
+            program, counted = _Program(exported, example), "stored"
+        with _lock:
+            _counts[counted] += 1
+        return program
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
-        where = _directory[0]
-        if where is None:
-            return jitted(*args, **kwargs)
         dynamic, static = eqx.partition((args, kwargs), eqx.is_array)
         leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return jitted(*args, **kwargs)  # under a trace: part of the caller's program
+        where = _directory[0]
+        if where is None:
+            return plain(args, kwargs, leaves, treedef, static)
         try:
-            if any(isinstance(x, jax.core.Tracer) for x in leaves):
-                raise _Unkeyable("under a trace")
             key = _key(fun, args, kwargs)
         except _Unkeyable:
             with _lock:
                 _counts["not_stored"] += 1
-            return jitted(*args, **kwargs)
+            return plain(args, kwargs, leaves, treedef, static)
         program = memo.get(key)
-        if program is not None:
-            memo.move_to_end(key)
-        else:
-            path = where / f"{key}.exported"
-            program = _load(path)
-            if program is not None:
-                counted = "loaded"
-            else:
-                try:
-                    exported, example = _export(fun, args, kwargs, leaves, treedef, static)
-                except Exception:  # refused by jax.export (a host callback): plain jit
-                    with _lock:
-                        _counts["not_stored"] += 1
-                    return jitted(*args, **kwargs)
-                _save(path, exported, example)
-                program, counted = _Program(exported, example), "stored"
+        if program is None or key not in ready:
             with _lock:
-                _counts[counted] += 1
-            memo[key] = program
-            if len(memo) > _MEMO:
-                memo.popitem(last=False)
+                lock = locks.setdefault(key, threading.Lock())
+            with lock:  # one thread traces, writes and compiles; the others wait
+                program = memo.get(key)
+                if program is None:
+                    path = where / f"{key}.exported"
+                    program = stored(key, path, args, kwargs, leaves, treedef, static)
+                    if program is None:
+                        with _lock:
+                            _counts["not_stored"] += 1
+                        return plain(args, kwargs, leaves, treedef, static)
+                    memo[key] = program
+                    if len(memo) > _MEMO:
+                        memo.popitem(last=False)
+                if key not in ready:
+                    program.call.lower(*leaves).compile()
+                    ready.add(key)
+        else:
+            with _lock:
+                if key in memo:
+                    memo.move_to_end(key)
         return program(leaves)
 
     call.jitted = jitted

@@ -480,6 +480,53 @@ def test_a_big_batch_is_tracked_in_parts_with_the_same_result(monkeypatch):
     with pytest.raises(ValueError, match="over 2 threads needs a linear solver without LAPACK"):
         dh.track_batch(brown, anchors, solver=dh.NormalFlow(linear_solver=dh.LU()), threads=2)
 
+    # The default (no `threads`), as on two cores with shares of 75 anchors at least: the
+    # same two threads and answers, each anchor's as on one thread; `DOCKHOMOTOPY_THREADS=1`
+    # keeps the batch on one thread.
+    monkeypatch.setattr(_batch, "usable_cores", lambda: 2)
+    monkeypatch.setattr(_batch, "MIN_SHARE", 75)
+    sizes.clear()
+    default = dh.track_batch(brown, anchors)
+    assert sizes == [75, 75]
+    assert list(default.result_names()) == list(threaded.result_names())
+    for field in ("value", "residual"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(default, field)), np.asarray(getattr(threaded, field))
+        )
+    np.testing.assert_allclose(np.asarray(default.value), np.asarray(whole.value), atol=1e-12)
+    sizes.clear()
+    monkeypatch.setenv(_batch.THREADS_ENV, "1")
+    dh.track_batch(brown, anchors)
+    assert sizes == [150]
+
+
+def test_the_default_threads_one_per_core_where_nothing_calls_lapack(monkeypatch):
+    from dockhomotopy._homotopy._fresh import FreshMap
+
+    def solve_map(w, args):
+        return jnp.linalg.solve(jnp.eye(5) + jnp.outer(w, w), w) - 0.5
+
+    plain = FreshMap(dh.FixedPointHomotopy(brown), 5, None)
+    lapack = FreshMap(dh.FixedPointHomotopy(solve_map), 5, None)
+    assert not plain.uses_lapack() and lapack.uses_lapack()
+    flow, cpu = dh.NormalFlow(), tuple(jax.devices()[:1])
+    monkeypatch.setattr(_batch, "usable_cores", lambda: 2)
+    assert _batch.auto_threads(flow, plain, cpu, 512, 6) == 2
+    assert _batch.auto_threads(flow, plain, cpu, 511, 6) == 1  # shares of 256 at least
+    assert _batch.auto_threads(flow, lapack, cpu, 4096, 6) == 1
+    assert _batch.auto_threads(dh.NormalFlow(linear_solver=dh.LU()), plain, cpu, 4096, 6) == 1
+    assert _batch.auto_threads(flow, None, cpu, 4096, 6) == 1  # fresh=False: map unseen
+    assert _batch.auto_threads(flow, plain, cpu * 2, 4096, 6) == 1  # one per device
+    monkeypatch.setattr(_batch, "usable_cores", lambda: 8)
+    assert _batch.auto_threads(flow, plain, cpu, 1024, 6) == 4
+    monkeypatch.setattr(_batch, "usable_cores", lambda: 1)
+    assert _batch.auto_threads(flow, plain, cpu, 4096, 6) == 1
+    for bad in ("many", "0", "-2"):
+        monkeypatch.setenv(_batch.THREADS_ENV, bad)
+        with pytest.raises(ValueError, match=f"must be an integer >= 1, got '{bad}'") as info:
+            dh.track_batch(brown, np.zeros((8, 5)))
+        assert "\n" not in str(info.value)
+
 
 def test_a_batch_whose_results_cannot_fit_is_refused_before_any_work():
     # 10^12 anchors: a broadcast view (no memory), refused before it is copied.
