@@ -32,7 +32,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from . import _iterate
-from ._fresh import FreshMap
+from ._fresh import fresh as fresh_map
 from ._implicit import stop_gradient_arrays
 from ._iterate import AbstractTracker
 from ._lanes import BLOCK, on_blocks, pad_lanes, padded
@@ -405,7 +405,7 @@ def _threads_env() -> int | None:
 def auto_threads(solver, fresh_map, devices, num: int, n1: int) -> int:
     """The threads `track_batch` uses where none are named: one per usable core, on a
     single CPU device, with at least `MIN_SHARE` anchors each, and only where neither the
-    linear solver nor the map (`FreshMap.uses_lapack`) calls LAPACK; else 1. Several
+    linear solver nor the map (`_fresh.FreshMap.uses_lapack`) calls LAPACK; else 1. Several
     devices (or a GPU) get one thread each."""
     if len(devices) != 1 or devices[0].platform != "cpu" or fresh_map is None:
         return 1
@@ -519,7 +519,7 @@ def track_batch(
     traced = any(
         isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
     )
-    now = FreshMap(hom, anchors.shape[1], args) if fresh else None
+    now = fresh_map(hom, anchors.shape[1], args) if fresh else None
     if not named:
         num_anchors, n1 = anchors.shape[0], anchors.shape[1] + 1
         threads = 1 if traced else auto_threads(solver, now, devices, num_anchors, n1)

@@ -16,11 +16,15 @@ the user's code evaluates it now, is within `residual_tol`. Whatever the fingerp
 path is `stale_map`.
 
 The trace and fingerprint cost one run of the map's Python per call (`benchmarks/README.md`,
-"Tracker options", has the measurement).
+"Tracker options", has the measurement). A map made only of this package's code and the JAX
+libraries' (a `DockingProblem`'s residual) cannot change while the process runs: `fresh`
+reuses its trace, keyed by its static parts and its arrays' avals (`_stored.code_key`), and
+verifies with the arrays of the call at hand.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import re
 from collections import OrderedDict
@@ -32,6 +36,7 @@ import jax.extend as jex
 import jax.numpy as jnp
 import numpy as np
 
+from . import _stored
 from ._implicit import nan_tangent_unless, stop_gradient_arrays
 from ._lanes import on_blocks, on_lanes
 from ._maps import AbstractHomotopy
@@ -139,6 +144,31 @@ def _output_error(o, n: int) -> Exception | None:
     return None
 
 
+# Traces of maps made of this package's and the JAX libraries' code alone, by key (`fresh`).
+_TRACES: OrderedDict = OrderedDict()
+_MAX_TRACES = 64
+
+
+def fresh(homotopy: AbstractHomotopy, n: int, args: Any) -> FreshMap:
+    """`FreshMap(homotopy, n, args)`, whose trace is reused where the map is made only of
+    this package's code and the JAX libraries' (a `DockingProblem`'s residual, say): that
+    code cannot change while the process runs, so the key of `_stored.code_key` (its
+    static parts spelled out, its arrays' avals) decides its trace as a fresh trace would.
+    A map holding the user's code is traced afresh, every call."""
+    key = _stored.code_key("fresh", n, homotopy, args)
+    if key is None:
+        return FreshMap(homotopy, n, args)
+    traced = _TRACES.get(key)
+    if traced is None:
+        traced = FreshMap(homotopy, n, args)
+        _TRACES[key] = traced
+        if len(_TRACES) > _MAX_TRACES:
+            _TRACES.popitem(last=False)
+    else:
+        _TRACES.move_to_end(key)
+    return traced.rebind(homotopy, args)
+
+
 class FreshMap:
     """The map at alpha = 1 (`homotopy.target`), traced now for anchors of size n.
 
@@ -165,6 +195,13 @@ class FreshMap:
         if error is not None:
             raise error
         self.fingerprint = _fingerprint(self.closed)
+
+    def rebind(self, homotopy: AbstractHomotopy, args: Any) -> FreshMap:
+        """This trace, with the arrays of `(homotopy, args)` (of the same structure and
+        shapes) as the values it verifies with."""
+        other = copy.copy(self)
+        other.dynamic = eqx.partition((homotopy, args), eqx.is_array)[0]
+        return other
 
     def uses_lapack(self) -> bool:
         """Whether the map's trace holds a primitive that a CPU runs as a LAPACK or BLAS

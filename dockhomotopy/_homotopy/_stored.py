@@ -195,6 +195,16 @@ def _key(fun, args, kwargs) -> str:
     return hashlib.blake2b(repr(out).encode(), digest_size=20).hexdigest()
 
 
+def code_key(*parts) -> str | None:
+    """The key of `parts` as `stored_jit` keys its arguments (arrays by their avals), or
+    None where they hold code the key cannot see: user code outside a fingerprinted
+    homotopy, or a traced value."""
+    try:
+        return _key(code_key, parts, {})
+    except _Unkeyable:
+        return None
+
+
 def _example(tree):
     # The output's structure, picklable: arrays as their avals, the static rest as it is.
     return jax.tree_util.tree_map(

@@ -12,7 +12,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from ._deprecated import warn_once
-from ._fresh import FreshMap
+from ._fresh import fresh as fresh_map
 from ._iterate import PER_CALL_OPTIONS, AbstractTracker, run_alone
 from ._maps import AbstractHomotopy, FixedPointHomotopy
 from ._normal_flow import NormalFlow
@@ -253,7 +253,7 @@ def track(
     solver = as_solver(solver, options)
     hom, a = prepare(fn, a, args, solver, homotopy, 1, "a")
     if fresh:
-        now = FreshMap(hom, a.shape[-1], args)
+        now = fresh_map(hom, a.shape[-1], args)
         result = now.verify(_run_jit(solver, now.pin(hom), a, args), a, solver.residual_tol)
     else:
         result = _run_jit(solver, hom, a, args)

@@ -1,6 +1,7 @@
 """Traced programs kept on disk (`_homotopy/_stored.py`): what goes into the key, what is
 never stored, and a damaged entry."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -93,3 +94,22 @@ def test_a_program_is_stored_loaded_and_a_damaged_entry_traced_again(store):
     assert np.array_equal(healed["y"], out["y"]) and entry.read_bytes() != b"not a program"
     _stored.stored_jit(double)(x, scale=3.0)  # another static value: another program
     assert counted()["stored"] == 3 and len(list(store.iterdir())) == 2
+
+
+def test_a_trace_of_the_packages_own_map_is_reused_with_this_calls_arrays():
+    from dockhomotopy._homotopy import _fresh
+
+    problem, args = dh.example1(45.0)
+    homotopy = dh.FixedPointHomotopy(problem.residual)
+    first = _fresh.fresh(homotopy, problem.num_unknowns, args)
+    other_args = dh.example1_args(30.0)
+    second = _fresh.fresh(homotopy, problem.num_unknowns, other_args)
+    assert second.closed is first.closed and second.fingerprint == first.fingerprint
+    # The verification evaluates the trace with the arrays of the call at hand.
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(second.dynamic)]
+    expected = [np.asarray(x) for x in jax.tree_util.tree_leaves((homotopy, other_args))]
+    assert all(np.array_equal(x, y) for x, y in zip(leaves, expected, strict=True))
+    # The user's code is traced afresh at every call (it may have changed).
+    user = dh.FixedPointHomotopy(users_map)
+    a, b = (_fresh.fresh(user, 3, jnp.zeros(3)) for _ in range(2))
+    assert a.closed is not b.closed
