@@ -338,7 +338,7 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
     def run(i):
         device = slots[i]
         if device is None:
-            share = jnp.asarray(host_anchors[shares[i]])
+            share = jax.device_put(host_anchors[shares[i]])  # a copy: no program
             return run_tiers(solver, homotopy, share, args, width, chunk, stop, share_report(i))
         with jax.default_device(device):  # thread-local: the pools' own arrays live here
             share = jax.device_put(host_anchors[shares[i]], device)
@@ -360,7 +360,7 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
 
     def join(*xs):
         joined = np.concatenate([np.asarray(x) for x in xs])
-        return jnp.asarray(joined) if home is None else jax.device_put(joined, home)
+        return jax.device_put(joined) if home is None else jax.device_put(joined, home)
 
     return jax.tree_util.tree_map(join, *parts)
 
