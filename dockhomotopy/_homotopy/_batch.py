@@ -309,7 +309,7 @@ def _sharded(solver, homotopy, anchors, args, width, chunk, devices):
     return jax.tree_util.tree_map(lambda x: x[:num], out)
 
 
-def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=None):
+def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=None, verify=None):
     # Concrete inputs: each slot tracks a contiguous share in its own shrinking pools,
     # driven from its own host thread (JAX releases the GIL while a program runs). A slot
     # is a device the share is placed on, or None: the default device, with the inputs as
@@ -339,7 +339,9 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
         device = slots[i]
         if device is None:
             share = jax.device_put(host_anchors[shares[i]])  # a copy: no program
-            return run_tiers(solver, homotopy, share, args, width, chunk, stop, share_report(i))
+            out = run_tiers(solver, homotopy, share, args, width, chunk, stop, share_report(i))
+            # Each share's own check, in its thread (in blocks of lanes, as the whole's).
+            return out if verify is None else verify(out, share)
         with jax.default_device(device):  # thread-local: the pools' own arrays live here
             share = jax.device_put(host_anchors[shares[i]], device)
             hom, args_i = eqx.combine(jax.device_put(dynamic, device), static)
@@ -541,11 +543,19 @@ def track_batch(
     def part(anchors, before):
         # `before`: the paths of the earlier parts, all ended.
         tell = None if progress is None else (lambda count: progress(before + count, num))
+
+        def verify(result, anchors):
+            return now.verify(result, anchors, solver.residual_tol) if fresh else result
+
         if slots == [None]:
-            result = run_tiers(solver, pinned, anchors, args, width, chunk, report=tell)
-        else:
-            result = _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell)
-        return now.verify(result, anchors, solver.residual_tol) if fresh else result
+            return verify(
+                run_tiers(solver, pinned, anchors, args, width, chunk, report=tell), anchors
+            )
+        if all(slot is None for slot in slots):  # threads on the default device
+            return _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell, verify)
+        return verify(
+            _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell), anchors
+        )
 
     parts = [part(anchors[i : i + lanes], i) for i in range(0, num, lanes)]
     return parts[0] if len(parts) == 1 else _concatenate(parts)
