@@ -27,6 +27,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import re
+import threading
 from collections import OrderedDict
 from typing import Any
 
@@ -147,6 +148,7 @@ def _output_error(o, n: int) -> Exception | None:
 # Traces of maps made of this package's and the JAX libraries' code alone, by key (`fresh`).
 _TRACES: OrderedDict = OrderedDict()
 _MAX_TRACES = 64
+_TRACES_LOCK = threading.Lock()
 
 
 def fresh(homotopy: AbstractHomotopy, n: int, args: Any) -> FreshMap:
@@ -158,14 +160,17 @@ def fresh(homotopy: AbstractHomotopy, n: int, args: Any) -> FreshMap:
     key = _stored.code_key("fresh", n, homotopy, args)
     if key is None:
         return FreshMap(homotopy, n, args)
-    traced = _TRACES.get(key)
+    with _TRACES_LOCK:
+        traced = _TRACES.get(key)
+        if traced is not None:
+            _TRACES.move_to_end(key)
     if traced is None:
         traced = FreshMap(homotopy, n, args)
-        _TRACES[key] = traced
-        if len(_TRACES) > _MAX_TRACES:
-            _TRACES.popitem(last=False)
-    else:
-        _TRACES.move_to_end(key)
+        traced.dynamic = None  # the cached trace keeps no call's arrays
+        with _TRACES_LOCK:
+            _TRACES[key] = traced
+            if len(_TRACES) > _MAX_TRACES:
+                _TRACES.popitem(last=False)
     return traced.rebind(homotopy, args)
 
 
