@@ -23,8 +23,10 @@ The one-core methods (every method but the `-cores` ones) run in a child process
 one CPU (`os.sched_setaffinity`, Linux), so that "one core" means one core: unpinned, XLA's
 CPU runtime spreads a single device's kernels over the thread pool of every core, which made
 dockhomotopy's one-device run about 30% slower on this 2-core machine, not faster (scipy's
-Python loop took the same time either way). Example 1 also reports that unpinned run
-(`dockhomotopy-1-device-unpinned`, in the parent process; not with `--quick`). `--no-pin` runs
+Python loop took the same time either way). Example 1 also reports that unpinned run on one
+thread (`dockhomotopy-1-device-unpinned`, in the parent process; not with `--quick`); the
+`dockhomotopy-threads` row is what `track_batch` does by default on a single CPU device (one
+thread per core, `auto_threads`). `--no-pin` runs
 everything in one process, as before.
 Examples 1 and 3 run in `--repeats` (3; 1 with `--quick`) rounds, each running every method
 once, and each time is the method's best round, scipy's multistarts included (CasADi runs in
