@@ -11,8 +11,8 @@ deserializes it (milliseconds), and JAX's compile cache then supplies the execut
 The key is a digest of everything the trace depends on:
 
 - the program (the function's module and qualified name), the text of every module of this
-  package, and the versions of JAX, jaxlib, equinox, lineax, optimistix and diffrax, the x64
-  flag and `EQX_ON_ERROR`;
+  package, and the versions of Python, JAX, jaxlib, equinox, lineax, optimistix and diffrax,
+  the machine's architecture and JAX backend, the x64 flag and `EQX_ON_ERROR`;
 - the arguments: for each array its shape, dtype and weak type (values are inputs of the
   program); for everything else (`eqx.filter_jit`'s static part) its value, spelled out by
   `_tokens`: numbers and strings by `repr`, containers and `eqx.Module`s field by field,
@@ -41,6 +41,8 @@ import hashlib
 import importlib.metadata
 import os
 import pickle
+import platform
+import sys
 import tempfile
 import threading
 import types
@@ -90,6 +92,8 @@ def counts() -> dict[str, int]:
 def _environment() -> str:
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.blake2b(str(_FORMAT).encode(), digest_size=20)
+    # The pickled structure of the outputs, and the machine the programs were traced for.
+    digest.update(f"{sys.version_info[:2]}{platform.machine()}".encode())
     for path in sorted(root.rglob("*.py")):
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
