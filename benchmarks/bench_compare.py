@@ -316,6 +316,20 @@ def _ratios(sections: dict) -> dict:
     return ratios
 
 
+# The ratios printed under each table, as `_ratios` names them.
+_RATIO_LABELS = {
+    "all_cores_over_scipy_hybr_one_core": "dockhomotopy on all cores / scipy-hybr (one process)",
+    "all_cores_over_scipy_hybr_all_cores": (
+        "dockhomotopy on all cores / scipy-hybr on as many processes"
+    ),
+    "threads_over_one_core": "dockhomotopy on one thread per core / on one pinned core",
+    "threads_over_scipy_hybr_one_core": (
+        "dockhomotopy on one thread per core (the default on one CPU device) / scipy-hybr on "
+        "one core"
+    ),
+}
+
+
 def _print_tables(payload: dict) -> None:
     """The Markdown table, ratios and notes of each problem."""
     sections, ratios, notes = payload["sections"], payload["ratios"], payload["notes"]
@@ -327,21 +341,10 @@ def _print_tables(payload: dict) -> None:
             target = TARGETS.get(name)
             goal = f" (target >= {target:g}x)" if target else ""
             print(f"\ndockhomotopy / scipy-hybr verified solutions per second: {r:.3g}x{goal}")
-        rc = ratios[name].get("all_cores_over_scipy_hybr_one_core")
-        if rc is not None:
-            print(f"dockhomotopy on all cores / scipy-hybr (one process): {rc:.3g}x")
-        rcc = ratios[name].get("all_cores_over_scipy_hybr_all_cores")
-        if rcc is not None:
-            print(f"dockhomotopy on all cores / scipy-hybr on as many processes: {rcc:.3g}x")
-        rt = ratios[name].get("threads_over_one_core")
-        if rt is not None:
-            print(f"dockhomotopy on one thread per core / on one pinned core: {rt:.3g}x")
-        rts = ratios[name].get("threads_over_scipy_hybr_one_core")
-        if rts is not None:
-            print(
-                "dockhomotopy on one thread per core (the default on one CPU device) / "
-                f"scipy-hybr on one core: {rts:.3g}x"
-            )
+        for key, label in _RATIO_LABELS.items():
+            value = ratios[name].get(key)
+            if value is not None:
+                print(f"{label}: {value:.3g}x")
     for note in notes:
         print(f"\nnote: {note}")
 
