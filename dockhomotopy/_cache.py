@@ -93,6 +93,11 @@ def default_cache_dir(environ: Mapping[str, str] | None = None) -> Path:
     return Path("~/.cache").expanduser() / "dockhomotopy" / "jax"
 
 
+def _switch(environ: Mapping[str, str]) -> str:
+    # `DOCKHOMOTOPY_CACHE` as compared with `_OFF` and `_ON`.
+    return environ.get(CACHE_ENV, "").strip().lower()
+
+
 def _writable(directory: Path) -> str | None:
     # None if files can be made in `directory` (created if missing), else the reason.
     try:
@@ -120,7 +125,7 @@ def plan(environ: Mapping[str, str], *, enabled: bool = True) -> tuple[Path | No
         return None, None  # the user turned JAX's cache off
     if jax.config.jax_compilation_cache_dir:
         return None, None  # the user's own cache: used as configured
-    switch = environ.get(CACHE_ENV, "").strip().lower()
+    switch = _switch(environ)
     if switch not in _OFF + _ON:
         return None, (
             f"{CACHE_ENV}={environ[CACHE_ENV]!r} is neither on (1, on, true, yes) nor off "
@@ -167,8 +172,7 @@ def setup(*, enabled: bool = True, warn: Callable[[str], None] | None = None) ->
         decided = Path(user_dir)
     # The traced programs go with the compiled ones, in a folder JAX's cache ignores (it
     # reads only the `*-cache` files of its own directory): `_homotopy/_stored.py`.
-    switch = os.environ.get(CACHE_ENV, "").strip().lower()
-    keep = decided is not None and enabled and switch not in _OFF
+    keep = decided is not None and enabled and _switch(os.environ) not in _OFF
     _stored.use_directory(decided / PROGRAMS if keep else None)
     return decided
 

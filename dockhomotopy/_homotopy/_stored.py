@@ -232,13 +232,12 @@ class _Program:
 
 
 def _load(path: Path) -> _Program | None:
+    # None for a missing entry, and for a damaged or foreign one (traced again, overwritten).
     try:
         with open(path, "rb") as f:
             blob, example = pickle.load(f)
         return _Program(jax.export.deserialize(blob), example)
-    except FileNotFoundError:
-        return None
-    except Exception:  # a damaged or foreign entry: trace again (and overwrite it)
+    except Exception:
         return None
 
 
@@ -281,12 +280,14 @@ def stored_jit(fun):
     ready: set = set()  # the programs compiled in this process, by key
     locks: dict = {}
 
+    def lock_for(key) -> threading.Lock:
+        with _lock:
+            return locks.setdefault(key, threading.Lock())
+
     def once(key, compile_) -> None:
         if key in ready:
             return
-        with _lock:
-            lock = locks.setdefault(key, threading.Lock())
-        with lock:
+        with lock_for(key):
             if key not in ready:
                 compile_()
                 ready.add(key)
@@ -307,8 +308,9 @@ def stored_jit(fun):
         once(key, lambda: jitted.lower(*args, **kwargs).compile())
         return jitted(*args, **kwargs)
 
-    def stored(key, path, args, kwargs, leaves, treedef, static) -> _Program | None:
-        # The program of `key`, from memory, from disk, or traced and written.
+    def stored(path, args, kwargs, leaves, treedef, static) -> _Program | None:
+        # The program at `path`, from disk, or traced and written there; None if
+        # jax.export refuses it.
         program = _load(path)
         if program is not None:
             counted = "loaded"
@@ -340,13 +342,11 @@ def stored_jit(fun):
             return plain(args, kwargs, leaves, treedef, static)
         program = memo.get(key)
         if program is None or key not in ready:
-            with _lock:
-                lock = locks.setdefault(key, threading.Lock())
-            with lock:  # one thread traces, writes and compiles; the others wait
+            with lock_for(key):  # one thread traces, writes and compiles; the others wait
                 program = memo.get(key)
                 if program is None:
                     path = where / f"{key}.exported"
-                    program = stored(key, path, args, kwargs, leaves, treedef, static)
+                    program = stored(path, args, kwargs, leaves, treedef, static)
                     if program is None:
                         with _lock:
                             _counts["not_stored"] += 1
