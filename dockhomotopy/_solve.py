@@ -241,6 +241,7 @@ def solve(
     width: int = 64,
     devices=None,
     threads: int | None = None,
+    workers: int | None = None,
     homotopy: str = "auto",
     scaling: Scaling | bool | str | None = "auto",
     bounds: Bounds | None = None,
@@ -287,6 +288,9 @@ def solve(
         devices; `threads=K` tracks K shares at once on each; by default one per CPU
         core where the problem's map makes no LAPACK call, with 256 anchors each at
         least; `threads=1` tracks on the calling thread alone).
+    - `workers`: worker processes pinned one per core, as for `track_batch` (`workers=K`
+        starts K; 0 uses none; by default they start once the process has tracked for
+        2 s after its first call, and serve the calls after that).
     - `meta`: entries for the report's metadata block (`SolveReport.meta`), e.g. the
         command, example and seed that ran it, or the `anchor_box` explicit `anchors`
         were drawn from.
@@ -314,6 +318,8 @@ def solve(
         raise ValueError("solve: `devices` is for a local run; give it or `executor`, not both")
     if executor is not None and threads is not None:
         raise ValueError("solve: `threads` is for a local run; give it or `executor`, not both")
+    if executor is not None and workers is not None:
+        raise ValueError("solve: `workers` is for a local run; give it or `executor`, not both")
     check_progress(progress)
     anchors_given = anchors is not None
     problem, plan, solver, per_call, anchors = _setup(
@@ -323,7 +329,9 @@ def solve(
     box = None if anchors_given else _box_record(problem, plan, anchor_box)
     if executor is None:
         with path_progress(progress, int(anchors.shape[0])) as report_progress:
-            r = _tracked(plan, anchors, solver, per_call, width, devices, report_progress, threads)
+            r = _tracked(
+                plan, anchors, solver, per_call, width, devices, report_progress, threads, workers
+            )
     else:
         program = Program(problem, homotopy, scaling, bounds, solver, per_call, width)
         r = track_on(executor, program, args, anchors, unit_size)
@@ -350,7 +358,7 @@ def _setup(
 
 
 def _tracked(
-    plan, anchors, solver, per_call, width, devices, progress=None, threads=1
+    plan, anchors, solver, per_call, width, devices, progress=None, threads=1, workers=0
 ) -> TrackResult:
     # The tracker on `anchors` (in the tracker's units), its points back in the problem's.
     r = track_batch(
@@ -364,6 +372,7 @@ def _tracked(
         homotopy=plan.homotopy,
         progress=progress,
         threads=threads,
+        workers=workers,
     )
     r = eqx.tree_at(lambda t: t.value, r, plan.from_scaled(r.value))
     if r.curve is not None and plan.scaling is not None:

@@ -68,6 +68,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if not 0 <= value <= 1024:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 1024], got {value}")
+    return value
+
+
 # The largest seed `jax.random.PRNGKey` takes (an int64).
 MAX_SEED = 2**63 - 1
 
@@ -257,8 +267,9 @@ def _run_solve(ns) -> int:
     if ns.example in SOFT_EXAMPLES:
         meta["c"] = 1.0 if ns.c is None else ns.c
     report, _, _ = dh.timed_solve(
-        label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet, threads=ns.threads
-    )
+        label, problem, args, ns.anchors, key, _log, meta, progress=not ns.quiet,
+        threads=ns.threads, workers=ns.workers,
+    )  # fmt: skip
     if ns.json:
         print(report.to_json())
     else:
@@ -524,6 +535,15 @@ def _add_solve(p) -> None:
         help="track K even shares of the anchors at once, one host thread each (default: one "
         "per CPU core, 256 anchors each at least, where the map makes no LAPACK call; 1 "
         "keeps one thread); every anchor gets the answer it gets on one thread",
+    )
+    p.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        metavar="K",
+        help="track K even shares of the anchors in K worker processes, each pinned to one "
+        "core (default: none for one command; 0: none); every anchor gets the answer it gets "
+        "on one thread",
     )
     p.add_argument(
         "--json",

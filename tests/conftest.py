@@ -20,6 +20,11 @@ OPT_LEVEL_FLAG = "--xla_backend_optimization_level"
 if OPT_LEVEL_FLAG not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {OPT_LEVEL_FLAG}=0".strip()
 
+# No worker processes unless a test asks for them (tests/homotopy/test_workers.py): the
+# automatic choice would start them once the process has tracked for 2 s, and each worker
+# would then compile the programs of the tests that follow, a second time.
+os.environ.setdefault("DOCKHOMOTOPY_WORKERS", "0")
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

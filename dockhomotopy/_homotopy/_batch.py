@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -31,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from . import _iterate
+from . import _iterate, _workers
 from ._fresh import fresh as fresh_map
 from ._implicit import stop_gradient_arrays
 from ._iterate import AbstractTracker
@@ -450,6 +451,7 @@ def track_batch(
     max_lanes: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     threads: int | None = None,
+    workers: int | None = None,
 ) -> TrackResult:
     """`track` from each of N anchors; the fields of the result gain a leading axis N.
 
@@ -482,6 +484,16 @@ def track_batch(
         with at least 256 anchors each, where neither the linear solver nor the map's
         trace calls LAPACK; else 1. `threads=1` (or `DOCKHOMOTOPY_THREADS=1`) keeps the
         batch on the calling thread. Not used under `jit` or `grad`.
+    - `workers`: worker processes (`_workers.py`), each pinned to one core before JAX
+        starts in it, each tracking an even share with the programs a single thread
+        runs: a pinned core's speed on every core, LAPACK calls included. `workers=K`
+        starts K (once per process; the first call waits for them), and 0 uses none.
+        Default (None): `$DOCKHOMOTOPY_WORKERS` if set, else automatic: on a single CPU
+        device with two usable cores or more, where no `threads` or `devices` are named
+        and every share has at least 32 anchors, once this process has spent 2 s in all
+        tracking such batches, one worker per core starts in the background, and each
+        call after they have started uses them. A map that cannot be pickled (a lambda,
+        a closure) is tracked in this process. Not used under `jit` or `grad`.
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
         consecutive parts of this size, with the same result lane for lane, so that its
         memory stays bounded (most of a lane's memory is the end game's Jacobians).
@@ -506,6 +518,7 @@ def track_batch(
         max_lanes = _pool_size("max_lanes", max_lanes)
     threads = _threads_env() if threads is None else _pool_size("threads", threads)
     named = threads is not None  # else chosen below, once the map is traced
+    workers = _workers.workers_env() if workers is None else _worker_count(workers)
     if progress is not None and not callable(progress):
         raise ValueError(f"`progress` must be a function or None, got {progress!r}")
     solver = as_solver(solver, options)
@@ -514,10 +527,16 @@ def track_batch(
         # Before the anchors are converted (a copy): what cannot fit is refused first.
         check_fits(shape[0], shape[1], solver.record, what="track_batch")
     hom, anchors = prepare(fn, anchors, args, solver, homotopy, 2, "anchors")
+    given_devices = devices
     devices = tuple(jax.devices() if devices is None else devices)
     if not devices:
         raise ValueError("`devices` must name at least one device (None: all of them)")
     _check_devices(solver, anchors.shape[1] + 1, devices, threads if named else 1)
+    if workers and (named or len(devices) != 1 or devices[0].platform != "cpu"):
+        raise ValueError(
+            "track_batch: `workers` are for one CPU device and no `threads`; got "
+            f"workers={workers}, threads={threads}, devices={list(devices)}"
+        )
     traced = any(
         isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((anchors, args, hom))
     )
@@ -539,6 +558,21 @@ def track_batch(
     # alone, whose inputs stay as they are (the programs of a single thread).
     alone = len(devices) == 1 and devices[0] == jax.devices()[0]
     slots = [None if alone else device for device in devices for _ in range(threads)]
+    # Worker processes: named, or automatic once the process has tracked long enough.
+    auto = workers is None and not named and given_devices is None and alone
+    auto = auto and devices[0].platform == "cpu" and usable_cores() >= 2
+    auto = auto and num >= 2 * _workers.MIN_WORKER_SHARE
+    procs = workers or (usable_cores() if auto else 0)
+    pool = _workers.running(procs) if auto else None
+    if workers:
+        pool = _workers.pool(workers, wait=True)
+        if pool is None:
+            warnings.warn(
+                f"track_batch: the {workers} worker processes did not start; tracking here",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    common = _workers.payload(solver, pinned, args) if pool is not None else None
 
     def part(anchors, before):
         # `before`: the paths of the earlier parts, all ended.
@@ -547,6 +581,11 @@ def track_batch(
         def verify(result, anchors):
             return now.verify(result, anchors, solver.residual_tol) if fresh else result
 
+        shares = None
+        if common is not None:
+            shares = _in_workers(pool, common, solver, pinned, anchors, args, width, chunk, tell)
+        if shares is not None:
+            return verify(shares, anchors)
         if slots == [None]:
             return verify(
                 run_tiers(solver, pinned, anchors, args, width, chunk, report=tell), anchors
@@ -557,8 +596,44 @@ def track_batch(
             _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell), anchors
         )
 
+    started = time.perf_counter()
     parts = [part(anchors[i : i + lanes], i) for i in range(0, num, lanes)]
+    if auto and pool is None and _workers.tracked(time.perf_counter() - started):
+        # Enough time the workers could have saved: they start, for the calls to come.
+        if _workers.payload(solver, pinned, args) is not None:
+            _workers.pool(procs, wait=False)
     return parts[0] if len(parts) == 1 else _concatenate(parts)
+
+
+def _worker_count(value) -> int:
+    if isinstance(value, np.integer) and not isinstance(value, np.bool_):
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1024:
+        raise ValueError(f"`workers` must be an integer in [0, 1024], got {value!r}")
+    return value
+
+
+def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, report):
+    # Even contiguous shares, one per worker, as `_concurrent` cuts them for threads; a
+    # share whose worker failed is tracked here, with a one-line warning. None: the pool
+    # is busy with another thread's batch.
+    shares = [s for s in np.array_split(np.asarray(anchors), pool.count) if len(s)]
+    outcomes = pool.track(common, shares, width, chunk, report)
+    if outcomes is None:  # another thread's batch is in the workers: this one stays here
+        return None
+    for i, outcome in enumerate(outcomes):
+        if isinstance(outcome, _workers.WorkerFailed):
+            warnings.warn(
+                f"track_batch: a worker failed ({outcome}); its share is tracked here",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            share = jax.device_put(shares[i])
+            outcomes[i] = run_tiers(solver, homotopy, share, args, width, chunk)
+    joined = jax.tree_util.tree_map(
+        lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *outcomes
+    )
+    return jax.tree_util.tree_map(jax.device_put, joined)
 
 
 def _concatenate(parts):

@@ -1,0 +1,353 @@
+"""Worker processes, each pinned to one core: a batch's shares tracked at a pinned core's speed.
+
+Why processes and not threads: XLA's CPU client sizes its thread pool from the cores the
+process may use when JAX starts, and splits each program's kernels over that pool. In a
+process that may use every core, a program then costs more CPU time than in one pinned to a
+core, and host threads of one process share the one pool (`benchmarks/README.md`, "Session
+14"). A process pinned before JAX starts has a pool of one thread, and runs at a pinned
+core's speed. The caller's process keeps its affinity, its threads and its settings.
+
+A worker is `python -c _BOOT core` (`sys.executable`): it pins itself to `core`, imports the
+package, takes the caller's JAX settings (x64 and the compile cache) and program store, and
+answers requests read from its stdin with pickles written to its stdout:
+
+- a request is `(solver, homotopy, anchors, args, width, chunk)`, with the anchors as NumPy;
+- the answers are `("progress", finished)` between compiled calls, then `("done", result)`
+  (the `TrackResult`, as NumPy) or `("error", line)`.
+
+A worker ends when its stdin closes: at `WorkerPool.close`, or when the caller's process
+ends, however it ends. Its stderr is the caller's.
+
+Homotopies travel by pickle. An equinox bound method (`problem.residual`) goes as its
+module and the method's name; a map that cannot be pickled (a lambda, a closure) is tracked
+in the caller's process, as without workers (`payload` returns None).
+"""
+
+from __future__ import annotations
+
+import atexit
+import io
+import os
+import pickle
+import queue
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+import equinox as eqx
+import jax
+import numpy as np
+
+# The JAX settings a worker copies from its caller before its first computation.
+_SETTINGS = (
+    "jax_enable_x64",
+    "jax_enable_compilation_cache",
+    "jax_compilation_cache_dir",
+    "jax_persistent_cache_min_compile_time_secs",
+    "jax_persistent_cache_min_entry_size_bytes",
+)
+
+# Pins the process before anything imports JAX, then serves requests (`_serve`).
+_BOOT = (
+    "import os, sys\n"
+    "core = int(sys.argv[1])\n"
+    "if hasattr(os, 'sched_setaffinity'):\n"
+    "    os.sched_setaffinity(0, {core})\n"
+    "from dockhomotopy._homotopy import _workers\n"
+    "_workers._serve()\n"
+)
+
+
+class _Pickler(pickle.Pickler):
+    def reducer_override(self, obj):
+        # equinox's bound methods do not pickle; their module and the method's name do.
+        if isinstance(obj, eqx.Module) and type(obj).__name__ == "BoundMethod":
+            return getattr, (obj.__self__, obj.__func__.__name__)
+        return NotImplemented
+
+
+def _dumps(obj) -> bytes:
+    buffer = io.BytesIO()
+    _Pickler(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
+    return buffer.getvalue()
+
+
+def payload(solver, homotopy, args) -> bytes | None:
+    """The pickled `(solver, homotopy, args)` of a request, or None where any of them cannot
+    be pickled (user code that is not importable by name)."""
+    try:
+        return _dumps((solver, homotopy, args))
+    except Exception:  # what pickle raises for such objects varies: any means "cannot"
+        return None
+
+
+def _send(stream, message) -> None:
+    stream.write(_dumps(message))
+    stream.flush()
+
+
+def _serve() -> None:
+    # The worker's side. stdout is the channel: print() and libraries write to stderr.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the caller's to handle
+    inp = os.fdopen(os.dup(0), "rb")
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    settings, programs = pickle.load(inp)
+    for name, value in settings.items():
+        jax.config.update(name, value)
+    from . import _batch, _stored
+
+    _stored.use_directory(programs)
+    _send(out, ("ready", os.getpid()))
+    while True:
+        try:
+            request = pickle.load(inp)
+        except EOFError:
+            return
+        common, anchors, width, chunk = request
+        try:
+            solver, homotopy, args = pickle.loads(common)
+            result = _batch.run_tiers(
+                solver,
+                homotopy,
+                jax.device_put(anchors),
+                args,
+                width,
+                chunk,
+                report=lambda finished: _send(out, ("progress", finished)),
+            )
+            _send(out, ("done", jax.tree_util.tree_map(np.asarray, result)))
+        except Exception as e:  # reported to the caller, which tracks the share itself
+            _send(out, ("error", f"{type(e).__name__}: {e}".splitlines()[0]))
+
+
+class _Worker:
+    # One process, and a thread that reads its answers into a queue.
+    def __init__(self, core: int, settings: dict, programs):
+        env = dict(os.environ, JAX_PLATFORMS="cpu")
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", _BOOT, str(core)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+        )
+        self.answers: queue.Queue = queue.Queue()
+        self.ready = threading.Event()
+        threading.Thread(target=self._read, daemon=True).start()
+        self.request((settings, programs))
+
+    def _read(self):
+        stream = self.process.stdout
+        while True:
+            try:
+                message = pickle.load(stream)
+            except Exception:  # EOF, or a worker that died mid-answer
+                self.answers.put(("gone", None))
+                return
+            if message[0] == "ready":
+                self.ready.set()
+            else:
+                self.answers.put(message)
+
+    def request(self, message) -> bool:
+        try:
+            _send(self.process.stdin, message)
+            return True
+        except (OSError, ValueError):  # a worker that has gone
+            return False
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def close(self, kill: bool = False):
+        try:
+            self.process.stdin.close()
+        except OSError:
+            pass
+        if kill:
+            self.process.kill()
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+class WorkerFailed(Exception):
+    """A worker could not track its share (it died, or raised); the caller tracks it."""
+
+
+class WorkerPool:
+    """`count` worker processes, the i-th pinned to the i-th of `cores` (cycled). They start
+    at once, in the background; `ready()` says when all have started."""
+
+    def __init__(self, count: int, cores: Sequence[int]):
+        settings = {name: getattr(jax.config, name) for name in _SETTINGS}
+        from . import _stored
+
+        programs = _stored.directory()
+        cores = list(cores)
+        self.count = count
+        self.served = 0  # batches tracked
+        self.busy = threading.Lock()  # one batch at a time
+        self.workers = [_Worker(cores[i % len(cores)], settings, programs) for i in range(count)]
+
+    def ready(self, timeout: float = 0.0) -> bool:
+        """Whether every worker has started and none has ended (waiting up to `timeout`
+        seconds; a worker that ends while starting ends the wait)."""
+        end = time.monotonic() + timeout
+        while True:
+            if any(not worker.alive() for worker in self.workers):
+                return False
+            if all(worker.ready.is_set() for worker in self.workers):
+                return True
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.01)
+
+    def track(
+        self,
+        common: bytes,
+        shares: Sequence[np.ndarray],
+        width: int,
+        chunk: int,
+        report: Callable[[int], None] | None = None,
+    ) -> list | None:
+        """Each share (`Float[ndarray, "M_i n"]`) tracked by its own worker; returns their
+        `TrackResult`s as NumPy, in order, or None while another thread's batch holds the
+        pool. A share whose worker fails is `WorkerFailed` in the list, for the caller to
+        track; Ctrl-C (or any exception here) kills the workers and propagates."""
+        if not self.busy.acquire(blocking=False):
+            return None
+        try:
+            return self._track(common, shares, width, chunk, report)
+        finally:
+            self.busy.release()
+
+    def _track(self, common, shares, width, chunk, report):
+        workers = self.workers[: len(shares)]
+        outcomes: list = [None] * len(shares)
+        finished = [0] * len(shares)
+        for i, (worker, share) in enumerate(zip(workers, shares)):
+            if not worker.request((common, np.asarray(share), width, chunk)):
+                outcomes[i] = WorkerFailed("the worker has gone")
+        try:
+            while any(o is None for o in outcomes):
+                for i, worker in enumerate(workers):
+                    if outcomes[i] is not None:
+                        continue
+                    try:
+                        kind, value = worker.answers.get(timeout=0.05)
+                    except queue.Empty:
+                        continue
+                    if kind == "progress":
+                        finished[i] = value
+                        if report is not None:
+                            report(sum(finished))
+                    elif kind == "done":
+                        outcomes[i] = value
+                    else:
+                        outcomes[i] = WorkerFailed(value or "the worker has gone")
+        except BaseException:
+            self.close(kill=True)  # their shares are not wanted any more
+            raise
+        self.served += 1
+        return outcomes
+
+    def close(self, kill: bool = False) -> None:
+        """End every worker: each exits when its stdin closes (killed if it has not within
+        5 s), or at once with `kill`."""
+        for worker in self.workers:
+            worker.close(kill)
+
+
+WORKERS_ENV = "DOCKHOMOTOPY_WORKERS"
+"""`DOCKHOMOTOPY_WORKERS=K` sets the workers of a call that names none (0: the opt-out)."""
+
+AFTER_SECONDS = 2.0
+"""The automatic choice starts the workers once this process has spent this long tracking
+batches they could have served, not counting its first such call (mostly compiling): a
+process that tracks that long likely tracks more, while a short run (one command, one
+batch) never pays their start."""
+
+MIN_WORKER_SHARE = 32
+"""The fewest anchors per worker of the automatic choice."""
+
+_lock = threading.Lock()
+_state: dict = {"pool": None, "tracked": 0.0, "calls": 0}
+
+
+def workers_env() -> int | None:
+    """`$DOCKHOMOTOPY_WORKERS` as a count (None where unset); a one-line `ValueError` for a
+    value that is not an integer >= 0."""
+    text = os.environ.get(WORKERS_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise ValueError(f"{WORKERS_ENV} must be an integer >= 0, got {text!r}")
+    return value
+
+
+def pool(count: int, *, wait: bool) -> WorkerPool | None:
+    """The process's pool of `count` workers, pinned one per usable core (cycled), started
+    now where there is none (a pool of another size is closed first). With `wait`, waits
+    for its start (None if it does not start within 300 s); else None until it has started."""
+    with _lock:
+        current = _state["pool"]
+        if current is not None and (current.count != count or _gone(current)):
+            current.close()
+            current = None
+        if current is None:
+            cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
+            current = _state["pool"] = WorkerPool(count, cores)
+    return current if current.ready(300.0 if wait else 0.0) else None
+
+
+def _gone(worker_pool: WorkerPool) -> bool:
+    return any(not worker.alive() for worker in worker_pool.workers)
+
+
+def running(count: int) -> WorkerPool | None:
+    """The process's pool if it has `count` workers, all started; else None (starts nothing)."""
+    current = _state["pool"]
+    if current is None or current.count != count or not current.ready(0.0):
+        return None
+    return current
+
+
+def tracked(seconds: float) -> bool:
+    """Adds `seconds` of a call the workers could have served (the first call's are not
+    counted); returns whether the process has now tracked `AFTER_SECONDS` in all (time to
+    start them)."""
+    with _lock:
+        _state["calls"] += 1
+        _state["tracked"] += seconds if _state["calls"] > 1 else 0.0
+        return _state["tracked"] >= AFTER_SECONDS
+
+
+def close() -> None:
+    """Ends the process's workers, if any."""
+    with _lock:
+        current, _state["pool"] = _state["pool"], None
+    if current is not None:
+        current.close()
+
+
+def _at_exit() -> None:
+    # The process is ending: no worker holds anything to keep, so none is waited for.
+    current = _state["pool"]
+    if current is not None:
+        for worker in current.workers:
+            worker.process.kill()
+
+
+atexit.register(_at_exit)

@@ -1,0 +1,157 @@
+"""Worker processes (`_homotopy/_workers.py`): shares tracked in processes pinned one per core,
+each anchor with the answer it gets on one thread, bitwise."""
+
+import os
+
+import jax
+import numpy as np
+import pytest
+
+import dockhomotopy as dh
+from dockhomotopy._homotopy import _batch, _workers
+
+# One group: the tests share the process's pool of two workers and their compiled programs.
+pytestmark = pytest.mark.xdist_group("workers")
+
+
+@pytest.fixture(scope="module")
+def example1():
+    problem, args = dh.example1()
+    anchors = dh.draw_anchors(problem, 128, jax.random.PRNGKey(4))
+    here = dh.track_batch(problem.residual, anchors, args, threads=1, workers=0)
+    yield problem, args, anchors, here
+    _workers.close()
+
+
+@pytest.fixture(autouse=True)
+def _fresh_policy(monkeypatch):
+    # The suite runs with DOCKHOMOTOPY_WORKERS=0 (conftest); these tests choose their own.
+    monkeypatch.delenv(_workers.WORKERS_ENV, raising=False)
+    monkeypatch.setitem(_workers._state, "tracked", 0.0)
+    monkeypatch.setitem(_workers._state, "calls", 0)
+
+
+def assert_same(a, b):
+    leaves_a, tree_a = jax.tree_util.tree_flatten(a)
+    leaves_b, tree_b = jax.tree_util.tree_flatten(b)
+    assert tree_a == tree_b
+    for x, y in zip(leaves_a, leaves_b):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_workers_give_every_anchor_its_answer_on_one_thread_bitwise(example1):
+    problem, args, anchors, here = example1
+    calls = []
+    out = dh.track_batch(
+        problem.residual, anchors, args, workers=2, progress=lambda *c: calls.append(c)
+    )
+    assert_same(out, here)
+    assert isinstance(out.value, jax.Array) and out.counts()["successful"] == 128
+    pool = _workers._state["pool"]
+    assert pool is not None and pool.count == 2 and pool.served == 1
+    # The workers are pinned one per core (cycled), the caller is not.
+    if hasattr(os, "sched_getaffinity"):
+        cores = sorted(os.sched_getaffinity(0))
+        for i, worker in enumerate(pool.workers):
+            assert os.sched_getaffinity(worker.process.pid) == {cores[i % len(cores)]}
+    # Progress from the workers reaches the caller, summed over the shares.
+    done = [d for d, _ in calls]
+    assert done == sorted(done) and calls[-1] == (128, 128)
+    # The solve layer passes `workers` on: the same report as on one thread.
+    a = dh.solve(problem, args, anchors=anchors, workers=2, threads=None, classify=False)
+    b = dh.solve(problem, args, anchors=anchors, workers=0, threads=1, classify=False)
+    assert a.to_json() == b.to_json() and pool.served == 2
+
+
+def test_workers_track_with_lapack_calls_that_threads_may_not(example1):
+    problem, args, anchors, _ = example1
+    lu = dh.NormalFlow(linear_solver=dh.LU())
+    with pytest.raises(ValueError, match="over 2 threads needs a linear solver without LAPACK"):
+        dh.track_batch(problem.residual, anchors[:64], args, solver=lu, threads=2)
+    here = dh.track_batch(problem.residual, anchors[:64], args, solver=lu, threads=1, workers=0)
+    out = dh.track_batch(problem.residual, anchors[:64], args, solver=lu, workers=2)
+    assert_same(out, here)
+
+
+def test_a_map_that_cannot_be_pickled_is_tracked_here(example1):
+    problem, args, anchors, here = example1
+    pool = _workers.pool(2, wait=True)
+    served = pool.served
+    out = dh.track_batch(lambda w, a: problem.residual(w, a), anchors, args, workers=2)
+    assert pool.served == served  # not sent
+    assert_same(out.value, here.value)
+
+
+def test_a_share_whose_worker_died_is_tracked_here(example1):
+    problem, args, anchors, here = example1
+    pool = _workers.pool(2, wait=True)
+    pool.workers[1].process.kill()
+    pool.workers[1].process.wait()
+    hom, anchors_ = _batch.prepare(problem.residual, anchors, args, dh.NormalFlow(), None, 2, "")
+    common = _workers.payload(dh.NormalFlow(), hom, args)
+    with pytest.warns(RuntimeWarning, match="a worker failed .*its share is tracked here"):
+        out = _batch._in_workers(pool, common, dh.NormalFlow(), hom, anchors_, args, 64, 8, None)
+    np.testing.assert_array_equal(np.asarray(out.value), np.asarray(here.value))
+    # The next call starts the pool afresh, and its workers track.
+    again = dh.track_batch(problem.residual, anchors, args, workers=2)
+    assert _workers._state["pool"] is not pool and _workers._state["pool"].served == 1
+    assert_same(again, here)
+
+
+def test_ctrl_c_kills_the_workers_and_propagates(example1):
+    problem, args, anchors, _ = example1
+    pool = _workers.pool(2, wait=True)
+
+    def interrupt(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        dh.track_batch(problem.residual, anchors, args, workers=2, progress=interrupt)
+    for worker in pool.workers:
+        assert worker.process.wait(timeout=5) is not None
+
+
+def test_the_automatic_choice_starts_workers_for_later_calls(example1, monkeypatch):
+    problem, args, anchors, here = example1
+    _workers.close()
+    monkeypatch.setattr(_batch, "usable_cores", lambda: 2)
+    monkeypatch.setattr(_workers, "AFTER_SECONDS", 0.0)
+    # `DOCKHOMOTOPY_WORKERS=0` opts out, however long the process has tracked.
+    monkeypatch.setenv(_workers.WORKERS_ENV, "0")
+    for _ in range(3):
+        dh.track_batch(problem.residual, anchors, args)
+    assert _workers._state["pool"] is None
+    monkeypatch.delenv(_workers.WORKERS_ENV)
+    # Named threads, named devices and small batches never start them.
+    dh.track_batch(problem.residual, anchors, args, threads=1)
+    dh.track_batch(problem.residual, anchors, args, devices=jax.devices()[:1])
+    dh.track_batch(problem.residual, anchors[:63], args)
+    assert _workers._state["pool"] is None
+    # The first call is not counted (mostly compiling); the next starts them, in the
+    # background, and a call once they have started uses them.
+    first = dh.track_batch(problem.residual, anchors, args)
+    pool = _workers._state["pool"]
+    assert pool is not None and pool.served == 0
+    assert pool.ready(300.0)
+    later = dh.track_batch(problem.residual, anchors, args)
+    assert pool.served == 1
+    assert_same(first, here)
+    assert_same(later, here)
+
+
+def test_bad_worker_counts_get_one_line_errors_before_any_work(example1, monkeypatch):
+    problem, args, anchors, _ = example1
+    _workers.close()
+    for bad in (-1, True, 1.5, "2", 2000):
+        with pytest.raises(ValueError, match=r"^`workers` must be an integer in \[0, 1024\]"):
+            dh.track_batch(problem.residual, anchors, args, workers=bad)
+    for text in ("x", "-2", "1.5"):
+        monkeypatch.setenv(_workers.WORKERS_ENV, text)
+        with pytest.raises(ValueError, match="^DOCKHOMOTOPY_WORKERS must be an integer >= 0"):
+            dh.track_batch(problem.residual, anchors, args)
+    monkeypatch.delenv(_workers.WORKERS_ENV)
+    with pytest.raises(ValueError, match="`workers` are for one CPU device and no `threads`"):
+        dh.track_batch(problem.residual, anchors, args, workers=2, threads=2)
+    with pytest.raises(ValueError, match="give it or `executor`, not both"):
+        dh.solve(problem, args, anchors=anchors, workers=2, executor=dh.ProcessPool(1))
+    assert _workers._state["pool"] is None  # nothing started
