@@ -24,14 +24,26 @@ OPTX_MAX_STEPS = 100
 
 
 def dockhomotopy_track(
-    problem, args, anchors, *, repeats: int = 2, devices=None, threads=1, label="dockhomotopy"
+    problem,
+    args,
+    anchors,
+    *,
+    repeats: int = 2,
+    devices=None,
+    threads=1,
+    workers=0,
+    label="dockhomotopy",
 ) -> Outcome:
     """`dh.track_batch` on the JAX shooting residual, default options, on `devices`
-    (default: the first device only, i.e. one core of a CPU), `threads` per device."""
+    (default: the first device only, i.e. one core of a CPU), `threads` per device, or in
+    `workers` worker processes (then `threads` must be None). The first call's time, the
+    workers' start included, is the compile time."""
     anchors = jnp.asarray(anchors)
     devices = jax.devices()[:1] if devices is None else devices
     result, first, warm = timed(
-        lambda: dh.track_batch(problem.residual, anchors, args, devices=devices, threads=threads),
+        lambda: dh.track_batch(
+            problem.residual, anchors, args, devices=devices, threads=threads, workers=workers
+        ),
         repeats=repeats,
     )
     counts = {k: v for k, v in result.counts().items() if v}

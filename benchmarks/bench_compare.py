@@ -79,6 +79,7 @@ PROBLEMS = ("example1", "weighted", "example3")
 ALL_CORES = (
     "dockhomotopy-cores",
     "dockhomotopy-threads",
+    "dockhomotopy-workers",
     "scipy-hybr-cores",
     "dockhomotopy-1-device-unpinned",
 )
@@ -86,6 +87,7 @@ METHODS = (
     "dockhomotopy",
     "dockhomotopy-cores",
     "dockhomotopy-threads",
+    "dockhomotopy-workers",
     "scipy-hybr",
     "scipy-hybr-cores",
     "scipy-lm",
@@ -161,6 +163,7 @@ def run_example1(
                 label=f"dockhomotopy-threads ({len(jax.devices())} threads, 1 device)",
             ),
         ),
+        ("dockhomotopy-workers", _workers_row(problem, args, anchors)),
         (
             "dockhomotopy-1-device-unpinned",
             lambda: dockhomotopy_track(
@@ -196,7 +199,9 @@ def run_example1(
         if name in ("dockhomotopy-cores", "dockhomotopy-threads", "scipy-hybr-cores"):
             if len(jax.devices()) < 2:
                 continue
-        if name == "dockhomotopy-threads" and quick and name not in only:
+        if name == "dockhomotopy-workers" and len(jax.devices()) < 2:
+            continue
+        if name in ("dockhomotopy-threads", "dockhomotopy-workers") and quick and name not in only:
             continue  # --quick: named with --only, or left out (one more set of programs)
         if name == "casadi-ipopt" and not casadi_available():
             notes.append(
@@ -228,10 +233,28 @@ def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str],
     return outcomes
 
 
-def run_example3(num: int, only, repeats: int, notes: list[str], side="both") -> list:
+def _workers_row(problem, args, anchors):
+    # One worker process per core (`--cores`), each pinned to its core, from the parent.
+    count = len(jax.devices())
+    return lambda: dockhomotopy_track(
+        problem,
+        args,
+        anchors,
+        repeats=1,
+        devices=jax.devices()[:1],
+        threads=None,
+        workers=count,
+        label=f"dockhomotopy-workers ({count} processes)",
+    )
+
+
+def run_example3(
+    num: int, only, repeats: int, notes: list[str], side="both", quick: bool = False
+) -> list:
     problem, args, a, anchors = inputs("example3", num)
     plan = [
         ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
+        ("dockhomotopy-workers", _workers_row(problem, args, anchors)),
         ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr")),
         (
             "optimistix-newton",
@@ -239,6 +262,8 @@ def run_example3(num: int, only, repeats: int, notes: list[str], side="both") ->
         ),
     ]
     plan = [(name, go) for name, go in plan if _selected(only, "example3", name, side)]
+    if len(jax.devices()) < 2 or (quick and "dockhomotopy-workers" not in (only or ())):
+        plan = [(name, go) for name, go in plan if name != "dockhomotopy-workers"]
     return _in_rounds("example3", plan, num, repeats)
 
 
@@ -275,7 +300,7 @@ def run_problems(problems, num, num_scipy, only, repeats, notes, side, quick=Fal
     if "weighted" in problems:
         runs["weighted"] = run_weighted(num, num_scipy, only, repeats, notes, side)
     if "example3" in problems:
-        runs["example3"] = run_example3(num, only, repeats, notes, side)
+        runs["example3"] = run_example3(num, only, repeats, notes, side, quick)
     return runs
 
 
@@ -301,6 +326,12 @@ def _ratios(sections: dict) -> dict:
         threads = next(
             (x["method"] for x in rows if x["method"].startswith("dockhomotopy-threads")), None
         )
+        workers = next(
+            (x["method"] for x in rows if x["method"].startswith("dockhomotopy-workers")), None
+        )
+        if workers:
+            ratios[name]["workers_over_one_core"] = ratio(rows, workers, "dockhomotopy")
+            ratios[name]["workers_over_scipy_hybr_one_core"] = ratio(rows, workers, "scipy-hybr")
         if threads:
             ratios[name]["threads_over_one_core"] = ratio(rows, threads, "dockhomotopy")
             # What a plain process gets by default (`track_batch`'s `auto_threads`: one
@@ -327,6 +358,10 @@ _RATIO_LABELS = {
         "dockhomotopy on one thread per core (the default on one CPU device) / scipy-hybr on "
         "one core"
     ),
+    "workers_over_one_core": "dockhomotopy in one pinned worker process per core / on one "
+    "pinned core",
+    "workers_over_scipy_hybr_one_core": "dockhomotopy in one pinned worker process per core / "
+    "scipy-hybr on one core",
 }
 
 
