@@ -289,8 +289,8 @@ def solve(
         core where the problem's map makes no LAPACK call, with 256 anchors each at
         least; `threads=1` tracks on the calling thread alone).
     - `workers`: worker processes pinned one per core, as for `track_batch` (`workers=K`
-        starts K; 0 uses none; by default they start once the process has tracked for
-        2 s after its first call, and serve the calls after that).
+        starts K; 0 uses none; by default they start once the process has spent 2 s in
+        warm calls, and serve the calls after that).
     - `meta`: entries for the report's metadata block (`SolveReport.meta`), e.g. the
         command, example and seed that ran it, or the `anchor_box` explicit `anchors`
         were drawn from.

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from . import _iterate, _workers
+from . import _iterate, _stored, _workers
 from ._fresh import fresh as fresh_map
 from ._implicit import stop_gradient_arrays
 from ._iterate import AbstractTracker
@@ -491,9 +491,10 @@ def track_batch(
         Default (None): `$DOCKHOMOTOPY_WORKERS` if set, else automatic: on a single CPU
         device with two usable cores or more, where no `threads` or `devices` are named
         and every share has at least 32 anchors, once this process has spent 2 s in all
-        tracking such batches, one worker per core starts in the background, and each
-        call after they have started uses them. A map that cannot be pickled (a lambda,
-        a closure) is tracked in this process. Not used under `jit` or `grad`.
+        in warm calls on such batches (calls that compiled nothing), one worker per core
+        starts in the background, and each call after they have started uses them. A
+        map that cannot be pickled (a lambda, a closure) is tracked in this process.
+        Not used under `jit` or `grad`.
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
         consecutive parts of this size, with the same result lane for lane, so that its
         memory stays bounded (most of a lane's memory is the end game's Jacobians).
@@ -596,10 +597,11 @@ def track_batch(
             _concurrent(solver, pinned, anchors, args, width, chunk, slots, tell), anchors
         )
 
-    started = time.perf_counter()
+    started, compiled = time.perf_counter(), _stored.compiled()
     parts = [part(anchors[i : i + lanes], i) for i in range(0, num, lanes)]
-    if auto and pool is None and _workers.tracked(time.perf_counter() - started):
-        # Enough time the workers could have saved: they start, for the calls to come.
+    warm = _stored.compiled() == compiled
+    if auto and pool is None and warm and _workers.tracked(time.perf_counter() - started):
+        # Enough warm time the workers could have saved: they start, for calls to come.
         if _workers.payload(solver, pinned, args) is not None:
             _workers.pool(procs, wait=False)
     return parts[0] if len(parts) == 1 else _concatenate(parts)

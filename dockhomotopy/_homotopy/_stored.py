@@ -62,6 +62,7 @@ _MEMO = 64  # programs of one function kept in memory
 _lock = threading.Lock()
 _directory: list[Path | None] = [None]
 _counts = {"loaded": 0, "stored": 0, "not_stored": 0}
+_compiled = [0]
 
 
 _EMPTY = object()
@@ -79,6 +80,12 @@ def use_directory(directory: Path | None) -> None:
 def directory() -> Path | None:
     """Where programs are kept now (None: nowhere)."""
     return _directory[0]
+
+
+def compiled() -> int:
+    """How many programs `stored_jit` functions have compiled (or fetched from JAX's
+    compile cache) in this process: a call that leaves it unchanged ran warm."""
+    return _compiled[0]
 
 
 def counts() -> dict[str, int]:
@@ -267,6 +274,11 @@ def _save(path: Path, exported, example) -> None:
         pass  # not kept: the next process traces it again
 
 
+def _count_compile() -> None:
+    with _lock:
+        _compiled[0] += 1
+
+
 def stored_jit(fun):
     """`eqx.filter_jit(fun)`, whose traced programs are kept on disk while `use_directory`
     names a directory (see the module docstring). Under a trace (inside `jit`, `grad` or
@@ -291,6 +303,7 @@ def stored_jit(fun):
             if key not in ready:
                 compile_()
                 ready.add(key)
+                _count_compile()
 
     def plain(args, kwargs, leaves, treedef, static):
         # eqx.filter_jit's own key: the arrays' avals and the static rest, hashed.
@@ -357,6 +370,7 @@ def stored_jit(fun):
                 if key not in ready:
                     program.call.lower(*leaves).compile()
                     ready.add(key)
+                    _count_compile()
         else:
             with _lock:
                 if key in memo:

@@ -270,16 +270,17 @@ WORKERS_ENV = "DOCKHOMOTOPY_WORKERS"
 """`DOCKHOMOTOPY_WORKERS=K` sets the workers of a call that names none (0: the opt-out)."""
 
 AFTER_SECONDS = 2.0
-"""The automatic choice starts the workers once this process has spent this long tracking
-batches they could have served, not counting its first such call (mostly compiling): a
-process that tracks that long likely tracks more, while a short run (one command, one
-batch) never pays their start."""
+"""The automatic choice starts the workers once this process has spent this long in warm
+calls they could have served (calls that compiled no tracker program: a compiling call's
+time is mostly compiling, which workers would have to do too). A process that tracks that
+long likely tracks more, while a short run (one command, one batch of each problem)
+never pays their start."""
 
 MIN_WORKER_SHARE = 32
 """The fewest anchors per worker of the automatic choice."""
 
 _lock = threading.Lock()
-_state: dict = {"pool": None, "tracked": 0.0, "calls": 0}
+_state: dict = {"pool": None, "tracked": 0.0}
 
 
 def workers_env() -> int | None:
@@ -325,12 +326,10 @@ def running(count: int) -> WorkerPool | None:
 
 
 def tracked(seconds: float) -> bool:
-    """Adds `seconds` of a call the workers could have served (the first call's are not
-    counted); returns whether the process has now tracked `AFTER_SECONDS` in all (time to
-    start them)."""
+    """Adds `seconds` of a warm call the workers could have served; returns whether the
+    process has now tracked `AFTER_SECONDS` in all (time to start them)."""
     with _lock:
-        _state["calls"] += 1
-        _state["tracked"] += seconds if _state["calls"] > 1 else 0.0
+        _state["tracked"] += seconds
         return _state["tracked"] >= AFTER_SECONDS
 
 

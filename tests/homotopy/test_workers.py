@@ -28,7 +28,6 @@ def _fresh_policy(monkeypatch):
     # The suite runs with DOCKHOMOTOPY_WORKERS=0 (conftest); these tests choose their own.
     monkeypatch.delenv(_workers.WORKERS_ENV, raising=False)
     monkeypatch.setitem(_workers._state, "tracked", 0.0)
-    monkeypatch.setitem(_workers._state, "calls", 0)
 
 
 def assert_same(a, b):
@@ -127,8 +126,11 @@ def test_the_automatic_choice_starts_workers_for_later_calls(example1, monkeypat
     dh.track_batch(problem.residual, anchors, args, devices=jax.devices()[:1])
     dh.track_batch(problem.residual, anchors[:63], args)
     assert _workers._state["pool"] is None
-    # The first call is not counted (mostly compiling); the next starts them, in the
-    # background, and a call once they have started uses them.
+    # A call that compiles is not counted (its time is mostly compiling): a new width
+    # compiles new programs. A warm call starts them, in the background, and a call once
+    # they have started uses them.
+    dh.track_batch(problem.residual, anchors, args, width=72)
+    assert _workers._state["pool"] is None
     first = dh.track_batch(problem.residual, anchors, args)
     pool = _workers._state["pool"]
     assert pool is not None and pool.served == 0
