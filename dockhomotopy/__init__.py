@@ -69,6 +69,7 @@ from ._homotopy._results import count_results as count_results
 from ._homotopy._results import from_optimistix as from_optimistix
 from ._homotopy._results import to_optimistix as to_optimistix
 from ._homotopy._track import track as track
+from ._homotopy._workers import close_workers as close_workers
 
 # The optimal-control formulation (the paper's Section 2) and the paper's robot and targets.
 from ._ocp import AbstractAccelerationLagrangian as AbstractAccelerationLagrangian

@@ -542,8 +542,9 @@ def _add_solve(p) -> None:
         default=None,
         metavar="K",
         help="track K even shares of the anchors in K worker processes, each pinned to one "
-        "core (default: none for one command; 0: none); every anchor gets the answer it gets "
-        "on one thread",
+        "core (default: one per core once the process has spent 2 s in warm calls, which one "
+        "command of one batch does not; 0: none); every anchor gets the answer it gets on one "
+        "thread",
     )
     p.add_argument(
         "--json",

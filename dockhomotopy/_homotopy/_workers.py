@@ -333,8 +333,10 @@ def tracked(seconds: float) -> bool:
         return _state["tracked"] >= AFTER_SECONDS
 
 
-def close() -> None:
-    """Ends the process's workers, if any."""
+def close_workers() -> None:
+    """Ends this process's worker processes (`track_batch`'s `workers`), if any: each
+    exits once its current share is done, and is killed if it has not within 5 s. A later
+    call that uses workers starts them again."""
     with _lock:
         current, _state["pool"] = _state["pool"], None
     if current is not None:

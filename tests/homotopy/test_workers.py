@@ -20,7 +20,8 @@ def example1():
     anchors = dh.draw_anchors(problem, 128, jax.random.PRNGKey(4))
     here = dh.track_batch(problem.residual, anchors, args, threads=1, workers=0)
     yield problem, args, anchors, here
-    _workers.close()
+    dh.close_workers()
+    assert _workers._state["pool"] is None
 
 
 @pytest.fixture(autouse=True)
@@ -112,7 +113,7 @@ def test_ctrl_c_kills_the_workers_and_propagates(example1):
 
 def test_the_automatic_choice_starts_workers_for_later_calls(example1, monkeypatch):
     problem, args, anchors, here = example1
-    _workers.close()
+    _workers.close_workers()
     monkeypatch.setattr(_batch, "usable_cores", lambda: 2)
     monkeypatch.setattr(_workers, "AFTER_SECONDS", 0.0)
     # `DOCKHOMOTOPY_WORKERS=0` opts out, however long the process has tracked.
@@ -143,7 +144,7 @@ def test_the_automatic_choice_starts_workers_for_later_calls(example1, monkeypat
 
 def test_bad_worker_counts_get_one_line_errors_before_any_work(example1, monkeypatch):
     problem, args, anchors, _ = example1
-    _workers.close()
+    _workers.close_workers()
     for bad in (-1, True, 1.5, "2", 2000):
         with pytest.raises(ValueError, match=r"^`workers` must be an integer in \[0, 1024\]"):
             dh.track_batch(problem.residual, anchors, args, workers=bad)
