@@ -40,7 +40,7 @@ from ._lanes import BLOCK, on_blocks, pad_lanes, padded
 from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
 from ._memory import check_fits, default_max_lanes
-from ._options import INT32_MAX
+from ._options import INT32_MAX, count_from_env
 from ._results import TrackResult
 from ._stored import stored_jit
 from ._track import as_solver, prepare
@@ -393,16 +393,7 @@ def usable_cores() -> int:
 
 
 def _threads_env() -> int | None:
-    text = os.environ.get(THREADS_ENV, "").strip()
-    if not text:
-        return None
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise ValueError(f"{THREADS_ENV} must be an integer >= 1, got {text!r}")
-    return value
+    return count_from_env(THREADS_ENV, 1)
 
 
 def auto_threads(solver, fresh_map, devices, num: int, n1: int) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import equinox as eqx
 import numpy as np
@@ -55,3 +56,18 @@ def check_record(owner: str, record) -> None:
             "allowed"
         )
     check_integer(owner, "record", record, 0, MAX_RECORD)
+
+
+def count_from_env(name: str, least: int) -> int | None:
+    """The environment variable `name` as an integer >= `least`; None where it is unset or
+    blank; a one-line `ValueError` for any other value."""
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = least - 1
+    if value < least:
+        raise ValueError(f"{name} must be an integer >= {least}, got {text!r}")
+    return value

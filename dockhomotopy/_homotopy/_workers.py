@@ -40,6 +40,8 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from ._options import count_from_env
+
 # The JAX settings a worker copies from its caller before its first computation.
 _SETTINGS = (
     "jax_enable_x64",
@@ -286,16 +288,7 @@ _state: dict = {"pool": None, "tracked": 0.0}
 def workers_env() -> int | None:
     """`$DOCKHOMOTOPY_WORKERS` as a count (None where unset); a one-line `ValueError` for a
     value that is not an integer >= 0."""
-    text = os.environ.get(WORKERS_ENV, "").strip()
-    if not text:
-        return None
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise ValueError(f"{WORKERS_ENV} must be an integer >= 0, got {text!r}")
-    return value
+    return count_from_env(WORKERS_ENV, 0)
 
 
 def pool(count: int, *, wait: bool) -> WorkerPool | None:
