@@ -275,6 +275,8 @@ def run_tiers(
         queue = np.concatenate([running, np.flatnonzero(ended)])
         count, width = int(running.size), narrower
     result = _finish_jit(solver, homotopy, anchors, args, states)
+    if anchors.shape[0] == num:  # no padding: each slice would dispatch a program
+        return result
     return jax.tree_util.tree_map(lambda x: x[:num], result)
 
 
