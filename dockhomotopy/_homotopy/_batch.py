@@ -482,12 +482,12 @@ def track_batch(
         runs: a pinned core's speed on every core, LAPACK calls included. `workers=K`
         starts K (once per process; the first call waits for them), and 0 uses none.
         Default (None): `$DOCKHOMOTOPY_WORKERS` if set, else automatic: on a single CPU
-        device with two usable cores or more, where no `threads` or `devices` are named
-        and every share has at least 32 anchors, once this process has spent 2 s in all
-        in warm calls on such batches (calls that compiled nothing), one worker per core
-        starts in the background, and each call after they have started uses them. A
-        map that cannot be pickled (a lambda, a closure) is tracked in this process.
-        Not used under `jit` or `grad`.
+        device with two usable cores or more, where the OS lets a process pin itself
+        (Linux), where no `threads` or `devices` are named and every share has at least
+        32 anchors, once this process has spent 2 s in all in warm calls on such batches
+        (calls that compiled nothing), one worker per core starts in the background, and
+        each call after they have started uses them. A map that cannot be pickled (a
+        lambda, a closure) is tracked in this process. Not used under `jit` or `grad`.
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
         consecutive parts of this size, with the same result lane for lane, so that its
         memory stays bounded (most of a lane's memory is the end game's Jacobians).
@@ -555,7 +555,7 @@ def track_batch(
     # Worker processes: named, or automatic once the process has tracked long enough.
     auto = workers is None and not named and given_devices is None and alone
     auto = auto and devices[0].platform == "cpu" and usable_cores() >= 2
-    auto = auto and num >= 2 * _workers.MIN_WORKER_SHARE
+    auto = auto and num >= 2 * _workers.MIN_WORKER_SHARE and _workers.CAN_PIN
     procs = workers or (usable_cores() if auto else 0)
     pool = _workers.running(procs) if auto else None
     if workers:

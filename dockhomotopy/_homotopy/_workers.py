@@ -281,6 +281,10 @@ never pays their start."""
 MIN_WORKER_SHARE = 32
 """The fewest anchors per worker of the automatic choice."""
 
+CAN_PIN = hasattr(os, "sched_setaffinity")
+"""Whether a worker can pin itself to a core (Linux): the automatic choice needs it, since
+an unpinned worker is no faster than a thread."""
+
 _lock = threading.Lock()
 _state: dict = {"pool": None, "tracked": 0.0}
 
