@@ -70,6 +70,13 @@ class _Pickler(pickle.Pickler):
         return NotImplemented
 
 
+def _settings() -> tuple[dict, object]:
+    # What a worker copies from its caller: JAX's settings, and where programs are kept.
+    from . import _stored
+
+    return {name: getattr(jax.config, name) for name in _SETTINGS}, _stored.directory()
+
+
 def _dumps(obj) -> bytes:
     buffer = io.BytesIO()
     _Pickler(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
@@ -189,10 +196,8 @@ class WorkerPool:
     at once, in the background; `ready()` says when all have started."""
 
     def __init__(self, count: int, cores: Sequence[int]):
-        settings = {name: getattr(jax.config, name) for name in _SETTINGS}
-        from . import _stored
-
-        programs = _stored.directory()
+        self.settings = _settings()
+        settings, programs = self.settings
         cores = list(cores)
         self.count = count
         self.served = 0  # batches tracked
@@ -298,10 +303,12 @@ def workers_env() -> int | None:
 def pool(count: int, *, wait: bool) -> WorkerPool | None:
     """The process's pool of `count` workers, pinned one per usable core (cycled), started
     now where there is none (a pool of another size is closed first). With `wait`, waits
-    for its start (None if it does not start within 300 s); else None until it has started."""
+    for its start (None if it does not start within 300 s); else None until it has started.
+    A pool started under other JAX settings (x64, the compile cache) or program store, or
+    with a worker gone, is closed and started afresh."""
     with _lock:
         current = _state["pool"]
-        if current is not None and (current.count != count or _gone(current)):
+        if current is not None and not _fits(current, count):
             current.close()
             current = None
         if current is None:
@@ -310,14 +317,18 @@ def pool(count: int, *, wait: bool) -> WorkerPool | None:
     return current if current.ready(300.0 if wait else 0.0) else None
 
 
-def _gone(worker_pool: WorkerPool) -> bool:
-    return any(not worker.alive() for worker in worker_pool.workers)
+def _fits(worker_pool: WorkerPool, count: int) -> bool:
+    # The pool serves a call only with its size, all its workers, and the caller's settings
+    # as they were when it started (x64 changed since would cast the anchors in a worker).
+    alive = all(worker.alive() for worker in worker_pool.workers)
+    return worker_pool.count == count and alive and worker_pool.settings == _settings()
 
 
 def running(count: int) -> WorkerPool | None:
-    """The process's pool if it has `count` workers, all started; else None (starts nothing)."""
+    """The process's pool if it has `count` workers, all started, with this process's
+    settings; else None (starts nothing)."""
     current = _state["pool"]
-    if current is None or current.count != count or not current.ready(0.0):
+    if current is None or not _fits(current, count) or not current.ready(0.0):
         return None
     return current
 

@@ -57,10 +57,11 @@ def test_workers_give_every_anchor_its_answer_on_one_thread_bitwise(example1):
     # Progress from the workers reaches the caller, summed over the shares.
     done = [d for d, _ in calls]
     assert done == sorted(done) and calls[-1] == (128, 128)
-    # The solve layer passes `workers` on: the same report as on one thread.
+    # The solve layer passes `workers` on: the same report as on one thread. (`solve`
+    # turns the compile cache on, so its workers are a new pool, with those settings.)
     a = dh.solve(problem, args, anchors=anchors, workers=2, threads=None, classify=False)
     b = dh.solve(problem, args, anchors=anchors, workers=0, threads=1, classify=False)
-    assert a.to_json() == b.to_json() and pool.served == 2
+    assert a.to_json() == b.to_json() and _workers._state["pool"].served >= 1
 
 
 def test_workers_track_with_lapack_calls_that_threads_may_not(example1):
@@ -96,6 +97,23 @@ def test_a_share_whose_worker_died_is_tracked_here(example1):
     again = dh.track_batch(problem.residual, anchors, args, workers=2)
     assert _workers._state["pool"] is not pool and _workers._state["pool"].served == 1
     assert_same(again, here)
+
+
+def test_a_pool_started_under_other_settings_is_started_afresh(example1):
+    # A worker copies the caller's JAX settings when it starts (x64 above all: a worker
+    # without it would cast the anchors to float32); a pool started under others is not used.
+    pool = _workers.pool(2, wait=True)
+    name = "jax_persistent_cache_min_compile_time_secs"
+    before = getattr(jax.config, name)
+    jax.config.update(name, before + 1.0)
+    try:
+        assert _workers.running(2) is None
+        fresh = _workers.pool(2, wait=True)
+        assert fresh is not pool and fresh.settings[0][name] == before + 1.0
+        assert all(worker.process.poll() is not None for worker in pool.workers)
+    finally:
+        jax.config.update(name, before)
+    assert _workers.running(2) is None  # back to the first settings: started afresh again
 
 
 def test_ctrl_c_kills_the_workers_and_propagates(example1):
