@@ -11,16 +11,22 @@ A worker is `python -c _BOOT core` (`sys.executable`): it pins itself to `core`,
 package, takes the caller's JAX settings (x64 and the compile cache) and program store, and
 answers requests read from its stdin with pickles written to its stdout:
 
-- a request is `(solver, homotopy, anchors, args, width, chunk)`, with the anchors as NumPy;
-- the answers are `("progress", finished)` between compiled calls, then `("done", result)`
-  (the `TrackResult`, as NumPy) or `("error", line)`.
+- the first request is the caller's settings; each one after it is `(common, anchors,
+  width, chunk)`, with `common` the pickled `(solver, homotopy, args)` (`payload`) and the
+  anchors as NumPy;
+- the answers are `("ready", pid)` once, then for each request `("progress", finished)`
+  between compiled calls and `("done", result)` (the `TrackResult`, as NumPy) or
+  `("error", line)`.
 
-A worker ends when its stdin closes: at `WorkerPool.close`, or when the caller's process
-ends, however it ends. Its stderr is the caller's.
+A worker ends when its stdin closes (`WorkerPool.close`, `close_workers`, or the caller's
+process ending, however it ends); it is killed at the caller's exit and when the caller is
+interrupted. Ctrl-C is ignored in it: the caller handles it. Its stderr is the caller's.
 
 Homotopies travel by pickle. An equinox bound method (`problem.residual`) goes as its
-module and the method's name; a map that cannot be pickled (a lambda, a closure) is tracked
-in the caller's process, as without workers (`payload` returns None).
+module and the method's name; a map that cannot be pickled (a lambda, a closure), or that
+a worker could not unpickle (a function or class of the caller's `__main__`: a script's, a
+notebook's), is tracked in the caller's process, as without workers (`payload` returns
+None).
 """
 
 from __future__ import annotations
@@ -34,12 +40,14 @@ import subprocess
 import sys
 import threading
 import time
+import types
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
 import numpy as np
 
+from . import _stored
 from ._options import count_from_env
 
 # The JAX settings a worker copies from its caller before its first computation.
@@ -67,13 +75,15 @@ class _Pickler(pickle.Pickler):
         # equinox's bound methods do not pickle; their module and the method's name do.
         if isinstance(obj, eqx.Module) and type(obj).__name__ == "BoundMethod":
             return getattr, (obj.__self__, obj.__func__.__name__)
+        # A script's or a notebook's own functions and classes pickle by name, but a
+        # worker's `__main__` is not the caller's: they would not unpickle there.
+        if isinstance(obj, (types.FunctionType, type)) and obj.__module__ == "__main__":
+            raise pickle.PicklingError(f"{obj.__qualname__} is defined in __main__")
         return NotImplemented
 
 
 def _settings() -> tuple[dict, object]:
     # What a worker copies from its caller: JAX's settings, and where programs are kept.
-    from . import _stored
-
     return {name: getattr(jax.config, name) for name in _SETTINGS}, _stored.directory()
 
 
@@ -109,7 +119,7 @@ def _serve() -> None:
     settings, programs = pickle.load(inp)
     for name, value in settings.items():
         jax.config.update(name, value)
-    from . import _batch, _stored
+    from . import _batch  # here: `_batch` imports this module
 
     _stored.use_directory(programs)
     _send(out, ("ready", os.getpid()))
@@ -185,6 +195,7 @@ class _Worker:
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
+        self.process.stdout.close()  # the reader has seen the end of it: the worker is gone
 
 
 class WorkerFailed(Exception):
@@ -352,11 +363,11 @@ def close_workers() -> None:
 
 
 def _at_exit() -> None:
-    # The process is ending: no worker holds anything to keep, so none is waited for.
+    # The process is ending: no worker holds anything to keep, so each is killed, not
+    # waited for to finish its share.
     current = _state["pool"]
     if current is not None:
-        for worker in current.workers:
-            worker.process.kill()
+        current.close(kill=True)
 
 
 atexit.register(_at_exit)

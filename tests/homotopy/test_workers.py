@@ -2,6 +2,7 @@
 each anchor with the answer it gets on one thread, bitwise."""
 
 import os
+import warnings
 
 import jax
 import numpy as np
@@ -80,6 +81,19 @@ def test_a_map_that_cannot_be_pickled_is_tracked_here(example1):
     served = pool.served
     out = dh.track_batch(lambda w, a: problem.residual(w, a), anchors, args, workers=2)
     assert pool.served == served  # not sent
+    assert_same(out.value, here.value)
+
+    # A script's own function pickles by name, but a worker's `__main__` has no such name:
+    # it is not sent either (and no worker fails on it).
+    def residual(w, a):
+        return problem.residual(w, a)
+
+    residual.__module__, residual.__qualname__ = "__main__", "residual"
+    assert _workers.payload(dh.NormalFlow(), residual, args) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = dh.track_batch(residual, anchors, args, workers=2)
+    assert pool.served == served
     assert_same(out.value, here.value)
 
 
