@@ -558,7 +558,10 @@ def track_batch(
     auto = auto and num >= 2 * _workers.MIN_WORKER_SHARE and _workers.CAN_PIN
     procs = workers or (usable_cores() if auto else 0)
     pool = _workers.running(procs) if auto else None
-    if workers:
+    # What a worker is sent; None (nothing sent, and no worker started for it) for a map
+    # that cannot be pickled.
+    common = _workers.payload(solver, pinned, args) if workers or pool else None
+    if workers and common is not None:
         pool = _workers.pool(workers, wait=True)
         if pool is None:
             warnings.warn(
@@ -566,7 +569,7 @@ def track_batch(
                 RuntimeWarning,
                 stacklevel=2,
             )
-    common = _workers.payload(solver, pinned, args) if pool is not None else None
+    common = common if pool is not None else None
 
     def part(anchors, before):
         # `before`: the paths of the earlier parts, all ended.
@@ -628,7 +631,7 @@ def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, rep
     joined = jax.tree_util.tree_map(
         lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *outcomes
     )
-    return jax.tree_util.tree_map(jax.device_put, joined)
+    return jax.device_put(joined)  # one call for every leaf
 
 
 def _concatenate(parts):
