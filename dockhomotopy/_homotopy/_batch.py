@@ -39,7 +39,7 @@ from ._iterate import AbstractTracker
 from ._lanes import BLOCK, on_blocks, pad_lanes, padded
 from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
-from ._memory import check_fits, default_max_lanes
+from ._memory import available_bytes, check_fits, default_max_lanes
 from ._options import INT32_MAX, count_from_env
 from ._results import TrackResult
 from ._stored import stored_jit
@@ -485,7 +485,8 @@ def track_batch(
         device with two usable cores or more, where the OS lets a process pin itself
         (Linux), where no `threads` or `devices` are named and every share has at least
         32 anchors, once this process has spent 2 s in all in warm calls on such batches
-        (calls that compiled nothing), one worker per core starts in the background, and
+        (calls that compiled nothing), one worker per core starts in the background
+        (where 1 GiB per worker is available: each holds its own JAX and programs), and
         each call after they have started uses them. A map that cannot be pickled (a
         lambda, a closure) is tracked in this process. Not used under `jit` or `grad`.
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
@@ -597,8 +598,10 @@ def track_batch(
     parts = [part(anchors[i : i + lanes], i) for i in range(0, num, lanes)]
     warm = _stored.compiled() == compiled
     if auto and pool is None and warm and _workers.tracked(time.perf_counter() - started):
-        # Enough warm time the workers could have saved: they start, for calls to come.
-        if _workers.payload(solver, pinned, args) is not None:
+        # Enough warm time the workers could have saved: they start, for calls to come,
+        # where they can be sent the map and have the memory they need.
+        roomy = available_bytes() >= procs * _workers.WORKER_BYTES
+        if roomy and _workers.payload(solver, pinned, args) is not None:
             _workers.pool(procs, wait=False)
     return parts[0] if len(parts) == 1 else _concatenate(parts)
 

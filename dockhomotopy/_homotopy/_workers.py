@@ -297,6 +297,10 @@ never pays their start."""
 MIN_WORKER_SHARE = 32
 """The fewest anchors per worker of the automatic choice."""
 
+WORKER_BYTES = 1 << 30
+"""The memory the automatic choice asks to be available per worker: each holds its own JAX
+and compiled programs (about 0.55-0.6 GB after Example 1 at 1024 anchors, on Linux)."""
+
 CAN_PIN = hasattr(os, "sched_setaffinity")
 """Whether a worker can pin itself to a core (Linux): the automatic choice needs it, since
 an unpinned worker is no faster than a thread."""

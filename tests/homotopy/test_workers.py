@@ -164,6 +164,11 @@ def test_the_automatic_choice_starts_workers_for_later_calls(example1, monkeypat
     # they have started uses them.
     dh.track_batch(problem.residual, anchors, args, width=72)
     assert _workers._state["pool"] is None
+    # Nor a warm call where the memory for two workers is not available.
+    with monkeypatch.context() as m:
+        m.setattr(_batch, "available_bytes", lambda: 2 * _workers.WORKER_BYTES - 1)
+        dh.track_batch(problem.residual, anchors, args)
+    assert _workers._state["pool"] is None
     first = dh.track_batch(problem.residual, anchors, args)
     pool = _workers._state["pool"]
     assert pool is not None and pool.served == 0
