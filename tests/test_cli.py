@@ -15,6 +15,7 @@ import pytest
 
 import dockhomotopy as dh
 from dockhomotopy import _paper, cli
+from dockhomotopy._homotopy import _workers
 
 from .helpers import EXAMPLE3_PROGRAMS, ORBITAL_PROGRAMS, validate_output
 
@@ -92,6 +93,27 @@ def test_solve_on_two_threads(solve_run):
     code, out, err = run(["solve", "--example", "1", "--threads", "0"])
     assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
     assert "--threads" in err and "expected an integer >= 1, got 0" in err
+
+
+def test_solve_in_two_worker_processes(solve_run):
+    # `--workers 2`: the same JSON as two threads (the same shares of 8 anchors), but for
+    # the timings; a bad count is one line, before any work.
+    args = ["solve", "--example", "1", "--anchors", "16", "--json"]
+    try:
+        code, out, err = run([*args, "--workers", "2"])
+        assert code == 0, err
+        assert _workers._state["pool"].served == 1  # the workers tracked
+        code_t, out_t, err_t = run([*args, "--threads", "2"])
+        assert code_t == 0, err_t
+    finally:
+        dh.close_workers()
+    workers, threads = json.loads(out), json.loads(out_t)
+    for payload in (workers, threads):
+        payload["meta"].pop("elapsed_s", None)
+    assert workers == threads
+    code, out, err = run(["solve", "--example", "1", "--workers", "-1"])
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert "--workers" in err and "expected an integer in [0, 1024], got -1" in err
 
 
 def test_solve_shows_progress_unless_quiet(solve_run):
