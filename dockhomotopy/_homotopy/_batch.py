@@ -317,10 +317,7 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
     # driven from its own host thread (JAX releases the GIL while a program runs). A slot
     # is a device the share is placed on, or None: the default device, with the inputs as
     # they are, so that the share runs the programs a single thread would.
-    # Contiguous shares, cut and joined on the host: no program of their own to compile.
-    sizes = [len(i) for i in np.array_split(np.arange(anchors.shape[0]), len(slots))]
-    bounds = np.cumsum([0, *sizes])
-    shares = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    shares = _shares(anchors.shape[0], len(slots))
     host_anchors = np.asarray(anchors)
     dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
 
@@ -361,21 +358,30 @@ def _concurrent(solver, homotopy, anchors, args, width, chunk, slots, report=Non
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    home = slots[0]
-
-    def join(*xs):
-        joined = np.concatenate([np.asarray(x) for x in xs])
-        return jax.device_put(joined) if home is None else jax.device_put(joined, home)
-
-    return jax.tree_util.tree_map(join, *parts)
+    return _join(parts, slots[0])
 
 
-def _pool_size(name: str, value) -> int:
+def _shares(num: int, count: int) -> list[slice]:
+    # The even, contiguous shares of `num` anchors that threads and workers track, cut on
+    # the host (no program of their own to compile); empty ones left out.
+    sizes = [len(i) for i in np.array_split(np.arange(num), count)]
+    bounds = np.cumsum([0, *sizes])
+    return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+def _join(parts, device=None):
+    # The shares' results, in order, joined on the host and put on `device` (None: the
+    # default one) in one call.
+    joined = jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
+    return jax.device_put(joined, device)
+
+
+def _pool_size(name: str, value, low: int = 1, high: int = INT32_MAX) -> int:
     # NumPy integers are accepted (as Python ints: these are static sizes), bools are not.
     if isinstance(value, np.integer) and not isinstance(value, np.bool_):
         value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= INT32_MAX:
-        raise ValueError(f"`{name}` must be an integer in [1, {INT32_MAX}], got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"`{name}` must be an integer in [{low}, {high}], got {value!r}")
     return value
 
 
@@ -513,7 +519,7 @@ def track_batch(
         max_lanes = _pool_size("max_lanes", max_lanes)
     threads = _threads_env() if threads is None else _pool_size("threads", threads)
     named = threads is not None  # else chosen below, once the map is traced
-    workers = _workers.workers_env() if workers is None else _worker_count(workers)
+    workers = _workers.workers_env() if workers is None else _pool_size("workers", workers, 0, 1024)
     if progress is not None and not callable(progress):
         raise ValueError(f"`progress` must be a function or None, got {progress!r}")
     solver = as_solver(solver, options)
@@ -558,19 +564,21 @@ def track_batch(
     auto = auto and devices[0].platform == "cpu" and usable_cores() >= 2
     auto = auto and num >= 2 * _workers.MIN_WORKER_SHARE and _workers.CAN_PIN
     procs = workers or (usable_cores() if auto else 0)
-    pool = _workers.running(procs) if auto else None
-    # What a worker is sent; None (nothing sent, and no worker started for it) for a map
-    # that cannot be pickled.
-    common = _workers.payload(solver, pinned, args) if workers or pool else None
-    if workers and common is not None:
-        pool = _workers.pool(workers, wait=True)
-        if pool is None:
+    # The pool that tracks this call, and what its workers are sent (`common`: None for a
+    # map that cannot be pickled, which is tracked here and starts no worker).
+    pool, common = None, None
+    if workers:
+        common = _workers.payload(solver, pinned, args)
+        pool = None if common is None else _workers.pool(workers, wait=True)
+        if common is not None and pool is None:
             warnings.warn(
                 f"track_batch: the {workers} worker processes did not start; tracking here",
                 RuntimeWarning,
                 stacklevel=2,
             )
-    common = common if pool is not None else None
+    elif auto:
+        pool = _workers.running(procs)
+        common = None if pool is None else _workers.payload(solver, pinned, args)
 
     def part(anchors, before):
         # `before`: the paths of the earlier parts, all ended.
@@ -580,7 +588,7 @@ def track_batch(
             return now.verify(result, anchors, solver.residual_tol) if fresh else result
 
         shares = None
-        if common is not None:
+        if pool is not None and common is not None:
             shares = _in_workers(pool, common, solver, pinned, anchors, args, width, chunk, tell)
         if shares is not None:
             return verify(shares, anchors)
@@ -606,19 +614,12 @@ def track_batch(
     return parts[0] if len(parts) == 1 else _concatenate(parts)
 
 
-def _worker_count(value) -> int:
-    if isinstance(value, np.integer) and not isinstance(value, np.bool_):
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1024:
-        raise ValueError(f"`workers` must be an integer in [0, 1024], got {value!r}")
-    return value
-
-
 def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, report):
-    # Even contiguous shares, one per worker, as `_concurrent` cuts them for threads; a
-    # share whose worker failed is tracked here, with a one-line warning. None: the pool
-    # is busy with another thread's batch.
-    shares = [s for s in np.array_split(np.asarray(anchors), pool.count) if len(s)]
+    # One share per worker, the threads' shares (`_shares`); a share whose worker failed
+    # is tracked here, with a one-line warning. None: the pool is busy with another
+    # thread's batch.
+    host_anchors = np.asarray(anchors)
+    shares = [host_anchors[share] for share in _shares(anchors.shape[0], pool.count)]
     outcomes = pool.track(common, shares, width, chunk, report)
     if outcomes is None:  # another thread's batch is in the workers: this one stays here
         return None
@@ -631,10 +632,7 @@ def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, rep
             )
             share = jax.device_put(shares[i])
             outcomes[i] = run_tiers(solver, homotopy, share, args, width, chunk)
-    joined = jax.tree_util.tree_map(
-        lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *outcomes
-    )
-    return jax.device_put(joined)  # one call for every leaf
+    return _join(outcomes)
 
 
 def _concatenate(parts):
