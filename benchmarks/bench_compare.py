@@ -26,7 +26,9 @@ dockhomotopy's one-device run about 30% slower on this 2-core machine, not faste
 Python loop took the same time either way). Example 1 also reports that unpinned run on one
 thread (`dockhomotopy-1-device-unpinned`, in the parent process; not with `--quick`); the
 `dockhomotopy-threads` row is what `track_batch` does by default on a single CPU device (one
-thread per core, `auto_threads`). `--no-pin` runs
+thread per core, `auto_threads`), and `dockhomotopy-workers` (Examples 1 and 3, not with
+`--quick` unless named) tracks in one worker process per core, each pinned to its core
+(`workers=`). `--no-pin` runs
 everything in one process, as before.
 Examples 1 and 3 run in `--repeats` (3; 1 with `--quick`) rounds, each running every method
 once, and each time is the method's best round, scipy's multistarts included (CasADi runs in
@@ -34,8 +36,9 @@ the first round only; on the weighted problem dockhomotopy's time is the best of
 calls and scipy runs once: both are slow). A slow minute of a shared machine then slows one
 round of every method rather than every run of one, and does not decide a ratio.
 `--only` takes problem names and/or method names (dockhomotopy, dockhomotopy-threads,
-scipy-hybr, scipy-lm, optimistix-newton, optimistix-lm, casadi-ipopt). Writes results/compare.json
-(results/compare_quick.json with --quick) and prints Markdown tables.
+dockhomotopy-workers, scipy-hybr, scipy-lm, optimistix-newton, optimistix-lm,
+casadi-ipopt). Writes results/compare.json (results/compare_quick.json with --quick) and
+prints Markdown tables.
 """
 
 from __future__ import annotations
@@ -196,10 +199,8 @@ def run_example1(
             # The same call as the "dockhomotopy" row, compiled again in this process.
             notes.append("--quick: dockhomotopy-1-device-unpinned left out (--only runs it)")
             continue
-        if name in ("dockhomotopy-cores", "dockhomotopy-threads", "scipy-hybr-cores"):
-            if len(jax.devices()) < 2:
-                continue
-        if name == "dockhomotopy-workers" and len(jax.devices()) < 2:
+        several = ("dockhomotopy-cores", "dockhomotopy-threads", "dockhomotopy-workers")
+        if name in (*several, "scipy-hybr-cores") and len(jax.devices()) < 2:
             continue
         if name in ("dockhomotopy-threads", "dockhomotopy-workers") and quick and name not in only:
             continue  # --quick: named with --only, or left out (one more set of programs)
@@ -314,21 +315,20 @@ def _one_core_child(argv, out: Path) -> tuple[dict, list[str]]:
         return pickle.load(f)
 
 
+def _labelled(rows, method: str) -> str | None:
+    # The label of `method`'s row (labels may carry a suffix, e.g. "(2 devices)"), if run.
+    return next((x["method"] for x in rows if x["method"].startswith(method)), None)
+
+
 def _ratios(sections: dict) -> dict:
     """Verified solutions per second of dockhomotopy over scipy hybr, per problem."""
     ratios = {}
     for name, rows in sections.items():
         r = ratio(rows, "dockhomotopy", "scipy-hybr")
         ratios[name] = {"dockhomotopy_over_scipy_hybr": r, "target": TARGETS.get(name)}
-        cores = next(
-            (x["method"] for x in rows if x["method"].startswith("dockhomotopy-cores")), None
-        )
-        threads = next(
-            (x["method"] for x in rows if x["method"].startswith("dockhomotopy-threads")), None
-        )
-        workers = next(
-            (x["method"] for x in rows if x["method"].startswith("dockhomotopy-workers")), None
-        )
+        cores = _labelled(rows, "dockhomotopy-cores")
+        threads = _labelled(rows, "dockhomotopy-threads")
+        workers = _labelled(rows, "dockhomotopy-workers")
         if workers:
             ratios[name]["workers_over_one_core"] = ratio(rows, workers, "dockhomotopy")
             ratios[name]["workers_over_scipy_hybr_one_core"] = ratio(rows, workers, "scipy-hybr")
@@ -337,9 +337,7 @@ def _ratios(sections: dict) -> dict:
             # What a plain process gets by default (`track_batch`'s `auto_threads`: one
             # thread per core on its one CPU device), against scipy on one core.
             ratios[name]["threads_over_scipy_hybr_one_core"] = ratio(rows, threads, "scipy-hybr")
-        scipy_cores = next(
-            (x["method"] for x in rows if x["method"].startswith("scipy-hybr-cores")), None
-        )
+        scipy_cores = _labelled(rows, "scipy-hybr-cores")
         if cores:
             ratios[name]["all_cores_over_scipy_hybr_one_core"] = ratio(rows, cores, "scipy-hybr")
         if cores and scipy_cores:
