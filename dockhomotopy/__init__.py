@@ -48,6 +48,8 @@ from ._files import json_text as json_text
 from ._files import write_bytes as write_bytes
 from ._files import write_text as write_text
 from ._homotopy._batch import track_batch as track_batch
+from ._homotopy._endgame import Landing as Landing
+from ._homotopy._endgame import polish as polish
 from ._homotopy._interpolation import CurvePoint as CurvePoint
 from ._homotopy._iterate import AbstractTracker as AbstractTracker
 from ._homotopy._linalg import LU as LU

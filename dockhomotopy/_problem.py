@@ -41,6 +41,8 @@ class AbstractProblem(eqx.Module):
         tracks (default the fixed-point map on F itself).
     - `scaling(args)` (no default): the problem's own units, a `Scaling`, for
         `solve(scaling=True)`.
+    - `for_tracking()`: a cheaper problem with nearly the same roots that `solve` tracks,
+        each answer then polished on this one (default: this problem itself).
 
     The methods of `(w, args)` are traced under `jax.vmap` and `jit` (arrays in, arrays
     out); the sizes, names, boxes, `angles` and defaults are read on the host, before any
@@ -125,6 +127,16 @@ class AbstractProblem(eqx.Module):
         """Whether `solve(scaling="auto")` tracks the problem in its own units (its
         `scaling(args)`); default False."""
         return False
+
+    def for_tracking(self) -> AbstractProblem:
+        """The problem whose zero curves `solve` tracks (default: this one).
+
+        A subclass may return a cheaper approximation of itself (for example a looser
+        integration tolerance), with the same unknowns and nearly the same roots. `solve`
+        then polishes each answer by Newton's method on this problem's own map before it
+        verifies it, so every reported root is a root of this problem.
+        """
+        return self
 
 
 class _DuckProblem(AbstractProblem):

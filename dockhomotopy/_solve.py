@@ -19,12 +19,13 @@ from ._distributed import UNIT_SIZE, Program, as_executor, track_on
 from ._files import json_text
 from ._homotopy._batch import track_batch
 from ._homotopy._deprecated import warn_once
+from ._homotopy._endgame import polish
 from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
 from ._homotopy._lanes import on_blocks, pad_lanes
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
-from ._homotopy._results import TrackResult
+from ._homotopy._results import RESULTS, TrackResult
 from ._homotopy._stored import stored_jit
 from ._ocp._bounds import Bounds
 from ._ocp._problem import DockingProblem
@@ -327,14 +328,21 @@ def solve(
         bounds,
     )  # fmt: skip
     box = None if anchors_given else _box_record(problem, plan, anchor_box)
+    # The map tracked: the problem's own, or its cheaper `for_tracking()` (the same units
+    # and region: they come from the problem's data, not from its integration).
+    cheap = problem.for_tracking()
+    tracked = plan if cheap is problem else _plan(cheap, args, homotopy, scaling, bounds)
     if executor is None:
         with path_progress(progress, int(anchors.shape[0])) as report_progress:
             r = _tracked(
-                plan, anchors, solver, per_call, width, devices, report_progress, threads, workers
-            )
+                tracked, anchors, solver, per_call, width, devices, report_progress, threads,
+                workers,
+            )  # fmt: skip
     else:
-        program = Program(problem, homotopy, scaling, bounds, solver, per_call, width)
+        program = Program(cheap, homotopy, scaling, bounds, solver, per_call, width)
         r = track_on(executor, program, args, anchors, unit_size)
+    if tracked is not plan:
+        r = _polished(plan, r, anchors, solver)
     return _report(problem, args, plan, r, residual_tol, classify, box, meta)
 
 
@@ -380,6 +388,58 @@ def _tracked(
         y = jnp.concatenate([y[..., :1], plan.from_scaled(y[..., 1:])], axis=-1)
         r = eqx.tree_at(lambda t: t.curve.y, r, y)
     return r
+
+
+# Newton's steps of the polish at most, and its stopping test (relative, absolute).
+POLISH_ITERS = 6
+POLISH_TOL = 1e-13
+
+
+def _polished(plan, r: TrackResult, anchors, solver) -> TrackResult:
+    # The answers of the cheaper map that was tracked (`problem.for_tracking()`), successful
+    # or at a bound, polished by Newton's method on the plan's own map; their codes, residuals
+    # and Jacobian counts follow. The other paths are left as they ended.
+    index = np.flatnonzero(
+        np.asarray((r.result == RESULTS.successful) | (r.result == RESULTS.at_bound))
+    )
+    if index.size == 0:
+        return r
+    # Padded to a power of two (8 at least), so that few sizes are compiled.
+    size = max(8, 1 << int(index.size - 1).bit_length())
+    lanes = jnp.asarray(np.concatenate([index, np.full(size - index.size, index[0])]))
+    linear_solver = (NormalFlow() if solver is None else solver).linear_solver
+    linear_solver = linear_solver.resolve(int(anchors.shape[1]))
+    w = plan.to_scaled(jnp.asarray(r.value)[lanes])
+    landing, codes = _polish_lanes(plan.homotopy, w, anchors[lanes], plan.args, linear_solver)
+    done = jnp.asarray(landing.finite)[: index.size]
+    keep = jnp.asarray(index)
+
+    def put(full, part):
+        part = part[: index.size]
+        mask = done.reshape(done.shape + (1,) * (part.ndim - 1))
+        return full.at[keep].set(jnp.where(mask, part, full[keep]))
+
+    value = put(jnp.asarray(r.value), plan.from_scaled(landing.w))
+    result = jax.tree_util.tree_map(put, r.result, codes)
+    stats = dict(r.stats)
+    stats["num_jac"] = stats["num_jac"].at[keep].add(landing.num_jac[: index.size])
+    return eqx.tree_at(
+        lambda t: (t.value, t.result, t.residual, t.stats),
+        r,
+        (value, result, put(jnp.asarray(r.residual), landing.residual), stats),
+    )
+
+
+@eqx.filter_jit
+def _polish_lanes(homotopy, w, a, args, linear_solver):
+    def one(w_, a_):
+        landing = polish(
+            homotopy, w_, a_, args, rtol=POLISH_TOL, atol=POLISH_TOL, max_iters=POLISH_ITERS,
+            linear_solver=linear_solver,
+        )  # fmt: skip
+        return landing, homotopy.answer_result(landing.w, a_, args)
+
+    return jax.vmap(one)(w, a)
 
 
 def _report(problem, args, plan, r, residual_tol, classify, box, meta) -> SolveReport:

@@ -172,6 +172,59 @@ def test_failed_verification_is_a_failure():
     assert sum(report.results.values()) == 8
 
 
+class ApproximatedBrown(BrownProblem):
+    """Brown's problem tracked on an approximation of itself (`for_tracking`): F + error."""
+
+    error: float = 0.0
+    cheap_error: float = 1e-6
+
+    def residual(self, w, args):
+        return brown(w) - args["c"] + self.error * jnp.cos(w)
+
+    def for_tracking(self):
+        return ApproximatedBrown(self.cheap_error, self.cheap_error) if self.error == 0 else self
+
+
+def test_answers_of_the_tracked_approximation_are_polished_on_the_problem():
+    problem, args = ApproximatedBrown(), brown_args(0.1)
+    cheap = problem.for_tracking()
+    report = dh.solve(problem, args, num_anchors=8, classify=False)
+    direct = dh.solve(cheap, args, num_anchors=8, classify=False)
+    assert direct.reached >= 4 and report.reached == direct.reached
+    for s in report.solutions:
+        # Roots of the problem itself (the approximation's residual there is ~1e-6).
+        assert float(jnp.linalg.norm(problem.residual(jnp.asarray(s.w), args))) <= 1e-12
+        assert float(jnp.linalg.norm(cheap.residual(jnp.asarray(s.w), args))) > 1e-8
+    # The polish took Newton steps on the reached paths, and only on those.
+    extra = np.asarray(report.track.stats["num_jac"]) - np.asarray(direct.track.stats["num_jac"])
+    reached = np.asarray(report.track.succeeded)
+    assert np.all((extra[reached] >= 1) & (extra[reached] <= 6)) and np.all(extra[~reached] == 0)
+
+
+class SquarePlusOne(dh.AbstractProblem):
+    """w² + 1 = 0 (no real root), tracked on w² − 1 = 0: no polish can succeed."""
+
+    sign: float = 1.0
+
+    @property
+    def num_unknowns(self):
+        return 1
+
+    def residual(self, w, args):
+        return w**2 + self.sign
+
+    def for_tracking(self):
+        return SquarePlusOne(-1.0)
+
+
+def test_a_polish_that_fails_is_unverified_never_a_solution():
+    report = dh.solve(SquarePlusOne(), None, anchors=np.array([[0.5], [2.0], [-3.0]]))
+    successes = int(np.sum(np.asarray(report.track.succeeded)))  # the approximation's ±1
+    assert successes >= 2
+    assert report.reached == 0 and report.solutions == []
+    assert report.results["unverified"] == successes
+
+
 def test_deduplicates_and_relates():
     p = BrownProblem()
     report = dh.solve(p, brown_args(), num_anchors=32, classify=False)

@@ -9,6 +9,9 @@ side of alpha = 1. Up to `chord_iters` such chord iterations shrink the bracket 
 default: Newton starts from the interpolated point); then w is
 polished by Newton's method on F(w) = rho(1, w) with alpha held at exactly 1, and the answer
 is verified by a fresh evaluation of the residual.
+
+`polish` takes the same Newton steps on a map from an answer found by tracking a cheaper
+approximation of it.
 """
 
 from __future__ import annotations
@@ -31,7 +34,13 @@ _CHORD, _NEWTON, _DONE = 0, 1, 2
 
 
 class Landing(eqx.Module):
-    """What the end game found (see `land_on_one`)."""
+    """Where a path landed on alpha = 1: by the tracker's end game, or by `polish`.
+
+    **Fields:** `w` (n), the answer; `converged`, whether the last Newton step met its
+    tolerance; `finite`; `residual`, ||rho(1, w)||_2 evaluated afresh; `last_chord`, the
+    distance from the last accepted point before alpha = 1 (for `polish`, the distance the
+    polish moved w); `num_jac`, the Jacobians evaluated.
+    """
 
     w: Float[Array, " n"]
     converged: Bool[Array, ""]
@@ -195,4 +204,53 @@ def land_on_one(
         residual=jnp.where(jnp.isfinite(residual), residual, jnp.inf),
         last_chord=jnp.linalg.norm(y_end - previous.y),
         num_jac=c.k + _CHORD_CORRECTIONS * c.chords,
+    )
+
+
+def polish(
+    homotopy: AbstractHomotopy,
+    w: Float[Array, " n"],
+    a: Float[Array, " n"],
+    args: Any,
+    *,
+    rtol: float,
+    atol: float,
+    max_iters: int,
+    linear_solver: AbstractLinearSolver,
+) -> Landing:
+    """Newton's method on F(w) = rho(1, w) of `homotopy`, from an answer `w` found on
+    another map (a cheaper approximation of this one).
+
+    Steps stop once one is within `rtol * ||w|| + atol`, after `max_iters`, or where a step
+    is not finite (then `w` is the last finite iterate).
+
+    **Returns:** a `Landing` with the polished `w` (n), `converged`, `finite`, `residual`
+    ||F(w)||_2 evaluated afresh, `last_chord` (the distance the polish moved w) and
+    `num_jac` (the Jacobians evaluated).
+    """
+
+    def go_on(c):
+        _, k, converged, failed = c
+        return (k < max_iters) & ~converged & ~failed
+
+    def body(c):
+        v, k, _, _ = c
+        r, jac = homotopy.target_value_and_jacobian(v, a, args)
+        dw, _ = linear_solver.newton_step(jac, r)
+        v_new = v - dw
+        finite = jnp.all(jnp.isfinite(v_new))
+        converged = finite & (jnp.linalg.norm(dw) <= rtol * jnp.linalg.norm(v_new) + atol)
+        return jnp.where(finite, v_new, v), k + 1, converged, ~finite
+
+    init = (w, jnp.zeros((), jnp.int32), jnp.array(False), jnp.array(False))
+    v, k, converged, failed = jax.lax.while_loop(go_on, body, init)
+    f = homotopy.target(v, a, args)
+    residual = jnp.linalg.norm(f)
+    return Landing(
+        w=v,
+        converged=converged,
+        finite=~failed & jnp.all(jnp.isfinite(f)),
+        residual=jnp.where(jnp.isfinite(residual), residual, jnp.inf),
+        last_chord=jnp.linalg.norm(v - w),
+        num_jac=k,
     )

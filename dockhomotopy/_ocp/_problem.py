@@ -591,6 +591,14 @@ class DockingProblem(ShootingProblem):
         """Problem 2 is tracked in its own units (`scaling(args)`), Problem 1 unscaled."""
         return self.kind == 2
 
+    def for_tracking(self) -> "DockingProblem":
+        """This problem with the cheaper integration `Shooting.for_tracking()` (itself
+        where that is the same: fixed steps, or no `tracking_tol`)."""
+        shooting = self.shooting.for_tracking()
+        if shooting is self.shooting:
+            return self
+        return eqx.tree_at(lambda p: p.shooting, self, shooting)
+
     def reduced_hessian(self, w: Float[Array, " N"], args: PyTree) -> Float[Array, "k k"]:
         """The Hessian of the cost on the terminal-constraint set at a root w: see
         `dockhomotopy._ocp._second_order.reduced_hessian`.

@@ -1,9 +1,12 @@
 """Integration of the extremal family: the flow map (q̇(0), t_f) ↦ (q(t_f), q̇(t_f)) (eq. 16)."""
 
+import dataclasses
+
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, PyTree, Scalar
 
 from ._euler_lagrange import EulerLagrange
@@ -40,6 +43,11 @@ class Shooting(eqx.Module):
     - `dt0`: the first step in normalised time (the interval has length 1).
     - `max_steps`: the step budget of one solve.
     - `steps`: if given, a fixed number of equal steps (no error control).
+    - `tracking_tol`: the looser tolerance (rtol = atol) of the copy that `for_tracking`
+        gives, or None to track on these tolerances. For a `DockingProblem`, `dh.solve`
+        tracks the zero curves on that cheaper map and polishes each answer by Newton's
+        method on this one (see `AbstractProblem.for_tracking`). A `SoftDockingProblem`
+        does not use it (yet): it tracks on `rtol`, `atol`.
     """
 
     solver: diffrax.AbstractSolver = diffrax.Tsit5()
@@ -48,12 +56,35 @@ class Shooting(eqx.Module):
     dt0: float = eqx.field(static=True, default=1.0)
     max_steps: int = eqx.field(static=True, default=4096)
     steps: int | None = eqx.field(static=True, default=None)
+    tracking_tol: float | None = eqx.field(static=True, default=1e-7)
 
     def __check_init__(self):
         if self.steps is not None and not (isinstance(self.steps, int) and self.steps >= 1):
             raise ValueError(
                 f"Shooting: `steps` must be None or an integer >= 1, got {self.steps!r}"
             )
+        tol = self.tracking_tol
+        if tol is not None and not (
+            isinstance(tol, (int, float)) and not isinstance(tol, bool) and np.isfinite(tol)
+            and 0 < tol < 1
+        ):  # fmt: skip
+            raise ValueError(
+                f"Shooting: `tracking_tol` must be None or a number in (0, 1), got {tol!r}"
+            )
+
+    def for_tracking(self) -> "Shooting":
+        """The cheaper integration a zero curve is tracked with: these options with
+        rtol = atol = `tracking_tol` (never tighter than `rtol`, `atol`), and no
+        `tracking_tol` of its own. Itself where there is nothing to gain: fixed `steps`,
+        or `tracking_tol` None or no looser than `rtol` and `atol`. An adaptive solve's
+        steps, and so the cost of the tracker's Jacobians, grow as the tolerance shrinks.
+        """
+        tol = self.tracking_tol
+        if self.steps is not None or tol is None or tol <= max(self.rtol, self.atol):
+            return self
+        return dataclasses.replace(
+            self, rtol=max(self.rtol, tol), atol=max(self.atol, tol), tracking_tol=None
+        )
 
     @classmethod
     def straight_lines(cls) -> "Shooting":

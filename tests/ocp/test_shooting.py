@@ -140,3 +140,34 @@ def test_flow_derivatives_second_order_rule():
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+
+
+def test_for_tracking_loosens_an_adaptive_solve_only():
+    cheap = Shooting().for_tracking()
+    assert (cheap.rtol, cheap.atol, cheap.tracking_tol) == (1e-7, 1e-7, None)
+    assert cheap.for_tracking() is cheap
+    for same in (
+        Shooting.straight_lines(),  # fixed steps: no error control to loosen
+        Shooting(steps=16),
+        Shooting(tracking_tol=None),
+        Shooting(rtol=1e-6, atol=1e-6),  # already looser than 1e-7
+    ):
+        assert same.for_tracking() is same
+    looser = Shooting(rtol=1e-9, atol=1e-12, tracking_tol=1e-8).for_tracking()
+    assert (looser.rtol, looser.atol) == (1e-8, 1e-8)
+    for bad in (0.0, -1e-7, 1.0, float("nan"), True, "1e-7"):
+        with pytest.raises(ValueError, match="`tracking_tol` must be None or a number in"):
+            Shooting(tracking_tol=bad)
+
+
+def test_tracked_flow_is_near_the_accurate_one_and_not_the_same():
+    el = EulerLagrange(WeightedSpeed())
+    accurate = Shooting()
+    cheap = accurate.for_tracking()
+    for qdot0, t_f in ((V, 1.3), (3 * V, 2.0)):
+        want = accurate.flow(el, C0, qdot0, t_f, None)
+        got = cheap.flow(el, C0, qdot0, t_f, None)
+        assert bool(got[3])
+        for g, w in zip(got[:3], want[:3]):
+            np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-5)
+        assert max(float(jnp.max(jnp.abs(g - w))) for g, w in zip(got[:3], want[:3])) > 1e-13
