@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import dockhomotopy as dh
-from dockhomotopy._solve import _plan
+from dockhomotopy._solve import _plan, _polished
 
 from .helpers import EXAMPLE3_PROGRAMS
 
@@ -221,3 +221,11 @@ def test_bound_code_on_a_docking_with_no_root_within_the_horizon(example3):
     assert np.all(np.asarray(report.track.residual)[bound] <= 1e-10)
     f = np.asarray(jax.vmap(problem.residual, (0, None))(report.track.value[bound], args))
     assert np.all(np.linalg.norm(f, axis=1) > 1e-6)
+    # Polishing these answers (as `solve` does after tracking a cheaper map) keeps each at
+    # its bound: the Newton steps stay on the bounded map, and the code follows the region.
+    polished = _polished(plan, report.track, plan.to_scaled(report.track.value), RECORDED)
+    np.testing.assert_array_equal(polished.result_names(), report.track.result_names())
+    moved = np.abs(np.asarray(polished.value) - np.asarray(report.track.value))
+    assert np.all(moved[bound] <= 1e-8 * (1 + np.abs(np.asarray(report.track.value)[bound])))
+    extra = np.asarray(polished.stats["num_jac"]) - np.asarray(report.track.stats["num_jac"])
+    assert np.all(extra[bound] >= 1) and np.all(polished.residual[bound] <= 1e-10)
