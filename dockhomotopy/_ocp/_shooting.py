@@ -47,7 +47,7 @@ class Shooting(eqx.Module):
         gives, or None to track on these tolerances. For a `DockingProblem`, `dh.solve`
         tracks the zero curves on that cheaper map and polishes each answer by Newton's
         method on this one (see `AbstractProblem.for_tracking`). A `SoftDockingProblem`
-        does not use it (yet): it tracks on `rtol`, `atol`.
+        tracks on `rtol`, `atol`: there the polish cost more than the looser solve saved.
     """
 
     solver: diffrax.AbstractSolver = diffrax.Tsit5()
