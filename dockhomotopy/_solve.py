@@ -22,6 +22,7 @@ from ._homotopy._deprecated import warn_once
 from ._homotopy._endgame import polish
 from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
 from ._homotopy._lanes import on_blocks, pad_lanes
+from ._homotopy._linalg import AutoLinearSolver
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
 from ._homotopy._region import BoundedHomotopy, Region
@@ -308,6 +309,13 @@ def solve(
     - `unit_size`: anchors per task with an `executor`, rounded up to a multiple of 8,
         16 at least.
 
+    Where `problem.for_tracking()` is another problem (for a `DockingProblem` with an
+    adaptive `Shooting`: the same problem integrated at `Shooting.tracking_tol`), the curves
+    are tracked on that one. Each answer, successful or at a bound, is then polished by
+    Newton's method on `problem`'s own map (`dh.polish`, up to 6 steps, here in the calling
+    process) and verified there. The report's `track` holds the polished points, codes
+    and residuals, and its Jacobian counts include the polish's.
+
     **Returns:** a `SolveReport`. Every solution in it was verified by a fresh evaluation
     of the residual outside the tracker, and is admissible (`problem.admissible`: t_f > 0
     for a docking problem); a path that fails verification is counted as a failure, never
@@ -407,7 +415,8 @@ def _polished(plan, r: TrackResult, anchors, solver) -> TrackResult:
     # Padded to a power of two (8 at least), so that few sizes are compiled.
     size = max(8, 1 << int(index.size - 1).bit_length())
     lanes = jnp.asarray(np.concatenate([index, np.full(size - index.size, index[0])]))
-    linear_solver = (NormalFlow() if solver is None else solver).linear_solver
+    # The tracker's own linear solver where it has one (any AbstractTracker may be given).
+    linear_solver = getattr(solver, "linear_solver", None) or AutoLinearSolver()
     linear_solver = linear_solver.resolve(int(anchors.shape[1]))
     w = plan.to_scaled(jnp.asarray(r.value)[lanes])
     landing, codes = _polish_lanes(plan.homotopy, w, anchors[lanes], plan.args, linear_solver)
