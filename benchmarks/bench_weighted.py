@@ -1,0 +1,93 @@
+"""The weighted problems (φ = q̇ᵀM(q)q̇, `weighted_example(kind)`) per path, kind 1 and kind 2
+in one process (issue 11's "per path at most 10x kind 1 in the same run").
+
+For each kind: `dh.solve(problem, args, num_anchors=N, key=PRNGKey(9), threads=1,
+workers=0, classify=False)` once to compile (the same size), then the measured call with
+`PRNGKey(0)`. Per path: seconds, Jacobians, the outcome codes, the verified answers (roots
+and answers at a bound) and the cheapest root. With `--before`, the shooting tracks on its
+accurate tolerances (`Shooting(tracking_tol=None)`), as before session 15.
+
+Writes `results/weighted.json` (`weighted_before.json` with `--before`) and prints a table.
+
+    python benchmarks/bench_weighted.py [--anchors 16] [--before] [--kinds 1,2] [--quick] [--no-pin]
+
+`--quick` (the test suite's) is `--anchors 4 --kinds 1`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import _common  # noqa: E402
+
+
+def _row(dh, jax, np, kind: int, anchors: int, before: bool) -> dict:
+    import equinox as eqx
+
+    problem, args = dh.weighted_example(kind)
+    if before:
+        problem = eqx.tree_at(lambda p: p.shooting, problem, dh.Shooting(tracking_tol=None))
+    options = dict(threads=1, workers=0, classify=False)
+    t0 = time.perf_counter()
+    dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(9), **options)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    r = dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(0), **options)
+    seconds = time.perf_counter() - t0
+    return {
+        "kind": kind,
+        "anchors": anchors,
+        "tracking_tol": None if before else problem.shooting.tracking_tol,
+        "first_call_s": first,
+        "s_per_path": seconds / anchors,
+        "jacobians_per_path": float(np.mean(np.asarray(r.track.stats["num_jac"]))),
+        "results": {k: v for k, v in r.results.items() if v},
+        "verified_answers": r.reached + r.at_bound,
+        "best_t_f": None if r.best is None else r.best.t_f,
+        "best_cost": None if r.best is None else r.best.cost,
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--anchors", type=int, default=16)
+    parser.add_argument("--kinds", default="1,2", help="which kinds, e.g. 1,2 or 1")
+    parser.add_argument("--before", action="store_true", help="track on the accurate map")
+    parser.add_argument("--quick", action="store_true", help="--anchors 4 --kinds 1")
+    _common.add_output_options(parser, pin=True)
+    opts = parser.parse_args(argv)
+    if opts.quick:
+        opts.anchors, opts.kinds = 4, "1"
+    try:
+        kinds = [int(k) for k in opts.kinds.split(",")]
+    except ValueError:
+        parser.error(f"--kinds must be a list of 1 and 2, got {opts.kinds!r}")
+    if opts.anchors < 1 or not set(kinds) <= {1, 2}:
+        parser.error("--anchors must be >= 1 and --kinds a list of 1 and 2")
+    pinned = _common.apply_output_options(opts, pin=True)
+
+    import jax
+    import numpy as np
+
+    import dockhomotopy as dh
+
+    rows = [_row(dh, jax, np, kind, opts.anchors, opts.before) for kind in kinds]
+    ratio = None
+    if len(rows) == 2:
+        ratio = rows[1]["s_per_path"] / rows[0]["s_per_path"]
+    name = "weighted_before" if opts.before else "weighted"
+    path = _common.write_json(name, {"pinned": pinned, "rows": rows, "kind2_over_kind1": ratio})
+    print(_common.table(rows, ["kind", "anchors", "s_per_path", "jacobians_per_path",
+                               "verified_answers", "best_cost"]))  # fmt: skip
+    if ratio is not None:
+        print(f"kind 2 / kind 1 per path: {ratio:.0f}x")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
