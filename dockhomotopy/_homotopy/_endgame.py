@@ -93,6 +93,23 @@ def _alpha_one_with_tangent(p0: CurvePoint, p1: CurvePoint):
     return y, yp / jnp.linalg.norm(yp)
 
 
+def _newton(linear_solver, jac_w, r, w, rtol, atol):
+    # One Newton step on F(w) = rho(1, w): the new w, whether it is finite, and whether the
+    # step met `rtol * ||w_new|| + atol`.
+    dw, _ = linear_solver.newton_step(jac_w, r)
+    w_new = w - dw
+    finite = jnp.all(jnp.isfinite(w_new))
+    converged = finite & (jnp.linalg.norm(dw) <= rtol * jnp.linalg.norm(w_new) + atol)
+    return w_new, finite, converged
+
+
+def _fresh_residual(homotopy, w, a, args):
+    # ||rho(1, w)||_2 evaluated afresh (inf where it is not finite), and whether F(w) is.
+    f = homotopy.target(w, a, args)
+    residual = jnp.linalg.norm(f)
+    return jnp.all(jnp.isfinite(f)), jnp.where(jnp.isfinite(residual), residual, jnp.inf)
+
+
 def land_on_one(
     homotopy: AbstractHomotopy,
     a: Float[Array, " n"],
@@ -145,10 +162,7 @@ def land_on_one(
         more = chords_go_on(chords, z)
         z_next, t_next = _alpha_one_with_tangent(lo, hi)
         # A Newton step on F(w) = rho(1, w), alpha held at exactly 1.
-        dw, _ = linear_solver.newton_step(jac[:, 1:], r)
-        w_new = c.w - dw
-        finite = jnp.all(jnp.isfinite(w_new))
-        converged = finite & (jnp.linalg.norm(dw) <= rtol * jnp.linalg.norm(w_new) + atol)
+        w_new, finite, converged = _newton(linear_solver, jac[:, 1:], r, c.w, rtol, atol)
         k = c.k + 1
         newton_over = ~finite | converged | (k >= max_iters)
         in_chord, in_newton = c.phase == _CHORD, c.phase == _NEWTON
@@ -193,15 +207,13 @@ def land_on_one(
     )
     c = jax.lax.while_loop(lambda c: c.phase != _DONE, body, init)
     w, converged, failed = c.w, c.converged, c.failed
-    f = homotopy.target(w, a, args)
-    residual = jnp.linalg.norm(f)
-    finite = ~failed & jnp.all(jnp.isfinite(f))
+    finite, residual = _fresh_residual(homotopy, w, a, args)
     y_end = jnp.concatenate([one, w])
     return Landing(
         w=w,
         converged=converged,
-        finite=finite,
-        residual=jnp.where(jnp.isfinite(residual), residual, jnp.inf),
+        finite=~failed & finite,
+        residual=residual,
         last_chord=jnp.linalg.norm(y_end - previous.y),
         num_jac=c.k + _CHORD_CORRECTIONS * c.chords,
     )
@@ -236,21 +248,17 @@ def polish(
     def body(c):
         v, k, _, _ = c
         r, jac = homotopy.target_value_and_jacobian(v, a, args)
-        dw, _ = linear_solver.newton_step(jac, r)
-        v_new = v - dw
-        finite = jnp.all(jnp.isfinite(v_new))
-        converged = finite & (jnp.linalg.norm(dw) <= rtol * jnp.linalg.norm(v_new) + atol)
+        v_new, finite, converged = _newton(linear_solver, jac, r, v, rtol, atol)
         return jnp.where(finite, v_new, v), k + 1, converged, ~finite
 
     init = (w, jnp.zeros((), jnp.int32), jnp.array(False), jnp.array(False))
     v, k, converged, failed = jax.lax.while_loop(go_on, body, init)
-    f = homotopy.target(v, a, args)
-    residual = jnp.linalg.norm(f)
+    finite, residual = _fresh_residual(homotopy, v, a, args)
     return Landing(
         w=v,
         converged=converged,
-        finite=~failed & jnp.all(jnp.isfinite(f)),
-        residual=jnp.where(jnp.isfinite(residual), residual, jnp.inf),
+        finite=~failed & finite,
+        residual=residual,
         last_chord=jnp.linalg.norm(v - w),
         num_jac=k,
     )
