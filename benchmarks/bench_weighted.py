@@ -5,11 +5,15 @@ For each kind: `dh.solve(problem, args, num_anchors=N, key=PRNGKey(9), threads=1
 workers=0, classify=False)` once to compile (the same size), then the measured call with
 `PRNGKey(0)`. Per path: seconds, Jacobians, the outcome codes, the verified answers (roots
 and answers at a bound) and the cheapest root. With `--before`, the shooting tracks on its
-accurate tolerances (`Shooting(tracking_tol=None)`), as before session 15.
+accurate tolerances (`Shooting(tracking_tol=None)`), as before session 15; with
+`--lanes vectorised`, the flow's lanes are integrated side by side under `vmap`, as before
+session 16 (`Shooting.lanes`).
 
-Writes `results/weighted.json` (`weighted_before.json` with `--before`) and prints a table.
+Writes `results/weighted.json` (`weighted_before.json` with `--before`, `_vectorised` or
+`_sequential` appended with `--lanes`) and prints a table.
 
-    python benchmarks/bench_weighted.py [--anchors 16] [--before] [--kinds 1,2] [--quick] [--no-pin]
+    python benchmarks/bench_weighted.py [--anchors 16] [--before] [--lanes auto] [--kinds 1,2]
+        [--quick] [--no-pin]
 
 `--quick` (the test suite's) is `--anchors 4 --kinds 1`.
 """
@@ -25,12 +29,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import _common  # noqa: E402
 
 
-def _row(dh, jax, np, kind: int, anchors: int, before: bool) -> dict:
+def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str) -> dict:
     import equinox as eqx
 
     problem, args = dh.weighted_example(kind)
-    if before:
-        problem = eqx.tree_at(lambda p: p.shooting, problem, dh.Shooting(tracking_tol=None))
+    shooting = dh.Shooting(tracking_tol=None if before else 1e-7, lanes=lanes)
+    problem = eqx.tree_at(lambda p: p.shooting, problem, shooting)
     options = dict(threads=1, workers=0, classify=False)
     t0 = time.perf_counter()
     dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(9), **options)
@@ -42,6 +46,8 @@ def _row(dh, jax, np, kind: int, anchors: int, before: bool) -> dict:
         "kind": kind,
         "anchors": anchors,
         "tracking_tol": None if before else problem.shooting.tracking_tol,
+        "lanes": lanes,
+        "sequential": problem.shooting.sequential(),
         "first_call_s": first,
         "s_per_path": seconds / anchors,
         "jacobians_per_path": float(np.mean(np.asarray(r.track.stats["num_jac"]))),
@@ -57,6 +63,10 @@ def main(argv=None) -> int:
     parser.add_argument("--anchors", type=int, default=16)
     parser.add_argument("--kinds", default="1,2", help="which kinds, e.g. 1,2 or 1")
     parser.add_argument("--before", action="store_true", help="track on the accurate map")
+    parser.add_argument(
+        "--lanes", default="auto", choices=("auto", "sequential", "vectorised"),
+        help="Shooting(lanes=...): the flow's lanes one by one, or side by side under vmap",
+    )  # fmt: skip
     parser.add_argument("--quick", action="store_true", help="--anchors 4 --kinds 1")
     _common.add_output_options(parser, pin=True)
     opts = parser.parse_args(argv)
@@ -75,11 +85,12 @@ def main(argv=None) -> int:
 
     import dockhomotopy as dh
 
-    rows = [_row(dh, jax, np, kind, opts.anchors, opts.before) for kind in kinds]
+    rows = [_row(dh, jax, np, kind, opts.anchors, opts.before, opts.lanes) for kind in kinds]
     ratio = None
     if len(rows) == 2:
         ratio = rows[1]["s_per_path"] / rows[0]["s_per_path"]
     name = "weighted_before" if opts.before else "weighted"
+    name += "" if opts.lanes == "auto" else f"_{opts.lanes}"
     path = _common.write_json(name, {"pinned": pinned, "rows": rows, "kind2_over_kind1": ratio})
     print(_common.table(rows, ["kind", "anchors", "s_per_path", "jacobians_per_path",
                                "verified_answers", "best_cost"]))  # fmt: skip

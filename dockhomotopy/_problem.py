@@ -138,6 +138,14 @@ class AbstractProblem(eqx.Module):
         """
         return self
 
+    @property
+    def tracking_lanes(self) -> str:
+        """How the tracker's pools advance this problem's lanes (read from `residual` by
+        `NormalFlow(lanes="auto")`): "vectorised" (default, side by side) or
+        "sequential" (one after another, for a residual whose Jacobian costs
+        milliseconds a point and varies from point to point)."""
+        return "vectorised"
+
 
 class _DuckProblem(AbstractProblem):
     # A problem written before AbstractProblem: `residual`, `num_unknowns`,

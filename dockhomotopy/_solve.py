@@ -578,6 +578,10 @@ class _ScaledResidual(eqx.Module):
         args, scaling = args_and_scaling
         return scaling.scaled_residual(self.problem, w_scaled, args)
 
+    @property
+    def tracking_lanes(self) -> str:
+        return getattr(self.problem, "tracking_lanes", "vectorised")
+
 
 @dataclasses.dataclass
 class _Plan:

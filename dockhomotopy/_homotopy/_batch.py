@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from .._sequential import map_lanes
 from . import _iterate, _stored, _workers
 from ._fresh import fresh as fresh_map
 from ._implicit import stop_gradient_arrays
@@ -85,6 +86,9 @@ def advance(
     queue is empty and at most `stop_below` lanes are still running: those are left for a
     narrower pool, so that a few stragglers do not keep `width` slots busy.
 
+    The slots advance side by side under `vmap`, or one after another where
+    `pool_lanes(solver, homotopy)` is "sequential".
+
     `pool`, `(slots, next)`, goes on with a pool that an earlier call paused (default a
     new pool); `rounds` (an integer array) pauses this one after that many refills, so
     that the host gets control back: what a paused and resumed pool computes is what one
@@ -94,6 +98,7 @@ def advance(
     left.
     """
     hom, args_nd = stop_gradient_arrays(homotopy), stop_gradient_arrays(args)
+    sequential = pool_lanes(solver, homotopy) == "sequential"
 
     def run_chunk(state, a):
         return _iterate.advance(solver, hom, a, args_nd, state, steps=chunk)
@@ -112,7 +117,10 @@ def advance(
     def pool_body(carry):
         states, slots, nxt, k = carry
         lanes = queue[slots]
-        sub = jax.vmap(run_chunk)(_take(states, lanes), anchors[lanes])
+        if sequential:  # each slot's steps alone: a stopped slot costs nothing
+            sub = map_lanes(lambda x: run_chunk(*x), (_take(states, lanes), anchors[lanes]))
+        else:
+            sub = jax.vmap(run_chunk)(_take(states, lanes), anchors[lanes])
         states = _put(states, lanes, sub)
         ended = stopped(solver, hom, anchors[lanes], args_nd, sub)
         position = nxt + jnp.cumsum(ended) - 1
@@ -125,6 +133,21 @@ def advance(
     carry = (states, *pool, jnp.zeros((), jnp.int32))
     carry = jax.lax.while_loop(pool_cond, pool_body, carry)
     return carry[0], carry[1:3], more(carry)
+
+
+def pool_lanes(solver, homotopy) -> str:
+    """How a pool advances its slots: "vectorised" (side by side, under `vmap`) or
+    "sequential" (one after another, each with its own steps: `_sequential.map_lanes`).
+    The tracker's `lanes` option where it has one and it is not "auto"; else what the map
+    asks for (`AbstractHomotopy.tracking_lanes`)."""
+    lanes = getattr(solver, "lanes", "auto")
+    if lanes == "auto":
+        lanes = homotopy.tracking_lanes
+    if lanes not in ("vectorised", "sequential"):
+        raise ValueError(
+            f"a map's `tracking_lanes` must be 'vectorised' or 'sequential', got {lanes!r}"
+        )
+    return lanes
 
 
 def new_pool(width: int):

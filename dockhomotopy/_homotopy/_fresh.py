@@ -90,6 +90,10 @@ class Pinned(AbstractHomotopy):
     def answer_result(self, w, a, args):
         return self.homotopy.answer_result(w, a, args)
 
+    @property
+    def tracking_lanes(self) -> str:
+        return self.homotopy.tracking_lanes
+
     def value_and_jacobian(self, y, a, args):
         return self.homotopy.value_and_jacobian(y, a, args)
 

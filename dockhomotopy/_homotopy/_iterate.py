@@ -165,9 +165,10 @@ def advance(
     else:
         # Under vmap a while loop would add a batched predicate and a select of the whole
         # state to every iteration: a fixed count, with stopped lanes held, is cheaper.
+        # (Under vmap the cond is a select of both branches; a lane computed alone, as in
+        # a pool of sequential lanes, skips the step once it has stopped.)
         def held(_, dyn):
-            stopped = done(dyn)
-            return jax.tree_util.tree_map(lambda x, y: jnp.where(stopped, y, x), body(dyn), dyn)
+            return jax.lax.cond(done(dyn), lambda: dyn, lambda: body(dyn))
 
         dynamic = jax.lax.fori_loop(0, steps, held, dynamic)
     return eqx.combine(dynamic, static)

@@ -27,6 +27,13 @@ class AbstractHomotopy(eqx.Module):
     ) -> Float[Array, " n"]:
         """rho(alpha, w) for anchor `a`."""
 
+    @property
+    def tracking_lanes(self) -> str:
+        """How `track_batch`'s pools advance this map's lanes by default: "vectorised"
+        (side by side) or "sequential" (one after another, each with its own steps). The
+        maps below take it from their function (`declared_lanes`)."""
+        return "vectorised"
+
     def target(self, w: Float[Array, " n"], a: Float[Array, " n"], args: Any) -> Float[Array, " n"]:
         """The map at alpha = 1, whose roots are the answers."""
         return self(jnp.ones((), w.dtype), w, a, args)
@@ -62,6 +69,22 @@ class AbstractHomotopy(eqx.Module):
         return value, jac
 
 
+def declared_lanes(fn) -> str:
+    """The lanes a map's function asks the tracker for: its `tracking_lanes` attribute, or
+    that of the object it is a bound method of (`problem.residual`); else "vectorised".
+
+    A map whose Jacobian costs milliseconds a point and varies from point to point (an
+    adaptive integration with second-order sensitivities, say) declares "sequential": in
+    a pool of side-by-side lanes every step then costs the slowest lane's work times the
+    width, and a stopped lane still costs a step.
+    """
+    for owner in (fn, getattr(fn, "__self__", None)):
+        lanes = getattr(owner, "tracking_lanes", None)
+        if lanes is not None:
+            return lanes
+    return "vectorised"
+
+
 class FixedPointHomotopy(AbstractHomotopy):
     """The probability-one fixed-point map of the paper's eq. (24),
 
@@ -74,6 +97,10 @@ class FixedPointHomotopy(AbstractHomotopy):
 
     def __call__(self, alpha, w, a, args):
         return alpha * self.fn(w, args) + (1 - alpha) * (w - a)
+
+    @property
+    def tracking_lanes(self) -> str:
+        return declared_lanes(self.fn)
 
     def target(self, w, a, args):
         return self.fn(w, args)
@@ -99,3 +126,7 @@ class CustomHomotopy(AbstractHomotopy):
     def __call__(self, alpha, w, a, args):
         del a
         return self.rho(alpha, w, args)
+
+    @property
+    def tracking_lanes(self) -> str:
+        return declared_lanes(self.rho)

@@ -122,6 +122,7 @@ class NormalFlowState(eqx.Module):
 
 
 CORRECTOR_TESTS = ("step", "estimate")
+POOL_LANES = ("auto", "vectorised", "sequential")
 
 # A failed landing is tried again with this many more chord iterations (see `NormalFlow`).
 RETRY_CHORDS = 3
@@ -214,6 +215,13 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
         polish; they stop early once alpha is within `answer_atol` of 1. With 0 (the
         default) Newton starts from the Hermite interpolant's point at alpha = 1. Under
         `vmap` every lane pays for the most any lane takes.
+    - `lanes`: how `track_batch`'s pools advance their slots: "vectorised" (side by side
+        under `vmap`, the cheapest for maps that cost microseconds), "sequential" (one
+        after another, each with its own steps, a stopped one skipped: for maps whose
+        Jacobian costs milliseconds and varies from point to point), or "auto" (the
+        default): what the map asks for (`AbstractHomotopy.tracking_lanes`, from the
+        map's function: see `declared_lanes`). It changes the cost, not the curve: each
+        lane's steps are the same but for rounding.
 
     A path lands when the residual at alpha = 1, evaluated afresh, is within
     `residual_tol`, whether or not Newton's last step was within the answer tolerances. A
@@ -249,6 +257,7 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
     corrector_test: str = eqx.field(static=True, default="step")
     endgame_iters: int = number(8)
     endgame_chords: int = number(0)
+    lanes: str = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
         name = "NormalFlow"
@@ -278,6 +287,8 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
             max_steps=1, max_corrector_iters=1, endgame_iters=1, restarts=0, endgame_chords=0
         ).items():
             check_integer(name, field, getattr(self, field), low)
+        if self.lanes not in POOL_LANES:
+            raise ValueError(f"{name}: `lanes` must be one of {POOL_LANES}, got {self.lanes!r}")
         if self.corrector_test not in CORRECTOR_TESTS:
             raise ValueError(
                 f"{name}: `corrector_test` must be one of {CORRECTOR_TESTS}, got "

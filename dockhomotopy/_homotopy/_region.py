@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, PyTree
 
-from ._maps import AbstractHomotopy
+from ._maps import AbstractHomotopy, declared_lanes
 from ._results import RESULTS
 
 
@@ -115,6 +115,10 @@ class BoundedHomotopy(AbstractHomotopy):
 
     fn: Callable[[Float[Array, " n"], PyTree], Float[Array, " n"]]
     region: Region
+
+    @property
+    def tracking_lanes(self) -> str:
+        return declared_lanes(self.fn)
 
     def bounded_map(self, w: Float[Array, " n"], args: Any) -> Float[Array, " n"]:
         """F_R(w)."""

@@ -591,6 +591,15 @@ class DockingProblem(ShootingProblem):
         """Problem 2 is tracked in its own units (`scaling(args)`), Problem 1 unscaled."""
         return self.kind == 2
 
+    @property
+    def tracking_lanes(self) -> str:
+        """ "sequential" for Problem 2 where its shooting forms the flow's second
+        derivatives lane by lane (`Shooting.sequential(2)`: an adaptive integration on a
+        CPU, by default): a lane's Jacobian then costs tens of milliseconds, and differs
+        from lane to lane. Else "vectorised"."""
+        problem2 = bool(self.match_velocity)
+        return "sequential" if problem2 and self.shooting.sequential(2) else "vectorised"
+
     def for_tracking(self) -> "DockingProblem":
         """This problem with the cheaper integration `Shooting.for_tracking()` (itself
         where that is the same: fixed steps, or no `tracking_tol`)."""

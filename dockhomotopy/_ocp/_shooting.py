@@ -9,7 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, PyTree, Scalar
 
+from .._sequential import lane_by_lane
 from ._euler_lagrange import EulerLagrange
+
+LANES = ("auto", "sequential", "vectorised")
+"""The values of `Shooting.lanes`."""
 
 
 def _normalised_field(tau, y, data):
@@ -48,6 +52,19 @@ class Shooting(eqx.Module):
         tracks the zero curves on that cheaper map and polishes each answer by Newton's
         method on this one (see `AbstractProblem.for_tracking`). A `SoftDockingProblem`
         tracks on `rtol`, `atol`: there the polish cost more than the looser solve saved.
+    - `lanes`: how an adaptive solve runs under `vmap` (the tracker's lanes). Under `vmap`
+        diffrax's step loop runs until its slowest lane ends, and each step costs every
+        lane; `"sequential"` integrates the lanes one after another instead, each with its
+        own number of steps, their derivatives included (`jax.lax.map` through a custom
+        batching rule). `"vectorised"` keeps the batched loop. `"auto"` (default): on a
+        CPU backend, the second derivatives (the Jacobian of Problem 2's residual, in
+        `flow_derivatives`' custom JVP) are sequential, the rest vectorised; elsewhere
+        all is vectorised (a GPU needs the lanes side by side). Measured on CPU
+        (`benchmarks/README.md`, "Session 16"): a lane of that Jacobian costs tens of
+        milliseconds and varies with the lane, and one by one the weighted Problem 2
+        gained 1.7x; a lane of the flow alone or of its first derivatives costs about a
+        millisecond, and one by one the weighted Problem 1 lost 1.5x to each lane's
+        fixed cost. Fixed `steps` are always vectorised: every lane takes the same steps.
     """
 
     solver: diffrax.AbstractSolver = diffrax.Tsit5()
@@ -57,8 +74,14 @@ class Shooting(eqx.Module):
     max_steps: int = eqx.field(static=True, default=4096)
     steps: int | None = eqx.field(static=True, default=None)
     tracking_tol: float | None = eqx.field(static=True, default=1e-7)
+    lanes: str = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
+        if self.lanes not in LANES:
+            raise ValueError(
+                f"Shooting: `lanes` must be one of {', '.join(map(repr, LANES))}, "
+                f"got {self.lanes!r}"
+            )
         if self.steps is not None and not (isinstance(self.steps, int) and self.steps >= 1):
             raise ValueError(
                 f"Shooting: `steps` must be None or an integer >= 1, got {self.steps!r}"
@@ -86,6 +109,17 @@ class Shooting(eqx.Module):
             self, rtol=max(self.rtol, tol), atol=max(self.atol, tol), tracking_tol=None
         )
 
+    def sequential(self, order: int = 2) -> bool:
+        """Whether `vmap` integrates the lanes one after another (`lanes`) where the flow's
+        derivatives of this order are formed: 0 for the flow alone, 1 for its first
+        derivatives (`flow_derivatives`), 2 for their derivatives (the tracker's
+        Jacobian of Problem 2's residual)."""
+        if self.steps is not None or self.lanes == "vectorised":
+            return False
+        if self.lanes == "sequential":
+            return True
+        return order >= 2 and jax.default_backend() == "cpu"
+
     @classmethod
     def straight_lines(cls) -> "Shooting":
         """One Euler step over [0, 1]: exact when the extremals are straight lines."""
@@ -97,13 +131,22 @@ class Shooting(eqx.Module):
 
     def _diffeqsolve(self, equations, y0, t_f, args, saveat):
         # Any equations with a `vector_field(t, y, args)` over the normalised time.
+        # **Returns:** `(ys, ok, num_steps)`, ys NaN where the solve failed. A non-finite
+        # y0 or t_f is integrated from zeros over t_f = 0 instead (one step, then reported
+        # failed): an adaptive solve of NaN rejects every step until `max_steps`
+        # (measured: one such lane of a vectorised batch of 8 made it 30x slower).
+        finite = jnp.all(jnp.isfinite(t_f))
+        for y in y0:
+            finite = finite & jnp.all(jnp.isfinite(y))
+        y0 = tuple(jnp.where(finite, y, jnp.zeros_like(y)) for y in y0)
+        t_f = jnp.where(finite, t_f, jnp.zeros_like(t_f))
         if self.steps is None:
             controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
             dt0, max_steps = self.dt0, self.max_steps
         else:
             controller = diffrax.ConstantStepSize()
             dt0, max_steps = 1.0 / self.steps, self.steps
-        return diffrax.diffeqsolve(
+        sol = diffrax.diffeqsolve(
             diffrax.ODETerm(_normalised_field),
             self.solver,
             t0=0.0,
@@ -117,6 +160,8 @@ class Shooting(eqx.Module):
             max_steps=max_steps,
             throw=False,
         )
+        ok = finite & (sol.result == diffrax.RESULTS.successful)
+        return tuple(jnp.where(ok, y, jnp.nan) for y in sol.ys), ok, sol.stats["num_steps"]
 
     def flow(
         self,
@@ -141,14 +186,9 @@ class Shooting(eqx.Module):
         `(q_f, qdot_f, cost, ok)`: q(t_f), q̇(t_f), ∫₀^{t_f} φ dt, and whether the ODE
         solve succeeded. Where it did not, the first three are NaN.
         """
-        if self.steps is not None:
-            (q_f, qdot_f, cost), ok = self._fixed_steps(euler_lagrange, c0, qdot0, t_f, args)
-        else:
-            sol = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(t1=True))
-            ok = sol.result == diffrax.RESULTS.successful
-            q_f, qdot_f, cost = (y[-1] for y in sol.ys)
-        q_f, qdot_f, cost = (jnp.where(ok, y, jnp.nan) for y in (q_f, qdot_f, cost))
-        return q_f, qdot_f, cost, ok
+        if not self.sequential(0):
+            return _plain_flow(self, euler_lagrange, c0, qdot0, t_f, args)
+        return _flow_one_by_one(self, euler_lagrange, c0, qdot0, t_f, args)
 
     def flow_derivatives(
         self,
@@ -206,10 +246,8 @@ class Shooting(eqx.Module):
         if self.steps is not None:
             raise ValueError("Shooting.integrate: fixed steps are for straight-line extremals")
         saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=jnp.asarray(ts) / t_f)
-        sol = self._diffeqsolve(equations, y0, t_f, args, saveat)
-        ok = sol.result == diffrax.RESULTS.successful
-        ys = sol.ys if ts is not None else tuple(y[-1] for y in sol.ys)
-        return tuple(jnp.where(ok, y, jnp.nan) for y in ys), ok
+        ys, ok, _ = self._diffeqsolve(equations, y0, t_f, args, saveat)
+        return (ys if ts is not None else tuple(y[-1] for y in ys)), ok
 
     def _fixed_steps(self, euler_lagrange, c0, qdot0, t_f, args):
         # The solver's own steps, called directly: with no error control there is nothing
@@ -262,9 +300,19 @@ class Shooting(eqx.Module):
         """
         ts = jnp.asarray(ts)
         taus = ts / t_f
-        sol = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(ts=taus))
-        ok = sol.result == diffrax.RESULTS.successful
-        return tuple(jnp.where(ok, y, jnp.nan) for y in sol.ys)
+        ys, _, _ = self._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(ts=taus))
+        return ys
+
+
+def _plain_flow(shooting, euler_lagrange, c0, qdot0, t_f, args):
+    # The flow map as `Shooting.flow` documents it, every lane of a `vmap` side by side.
+    if shooting.steps is not None:
+        (q_f, qdot_f, cost), ok = shooting._fixed_steps(euler_lagrange, c0, qdot0, t_f, args)
+    else:
+        ys, ok, _ = shooting._solve(euler_lagrange, c0, qdot0, t_f, args, diffrax.SaveAt(t1=True))
+        q_f, qdot_f, cost = (y[-1] for y in ys)
+    q_f, qdot_f, cost = (jnp.where(ok, y, jnp.nan) for y in (q_f, qdot_f, cost))
+    return q_f, qdot_f, cost, ok
 
 
 def _first_order(shooting, euler_lagrange, c0, z, args):
@@ -272,12 +320,55 @@ def _first_order(shooting, euler_lagrange, c0, z, args):
     n = z.shape[0] - 1
 
     def end(z_):
-        q_f, qdot_f, cost, ok = shooting.flow(euler_lagrange, c0, z_[:n], z_[n], args)
+        q_f, qdot_f, cost, ok = _plain_flow(shooting, euler_lagrange, c0, z_[:n], z_[n], args)
         y_f = jnp.concatenate([q_f, qdot_f, jnp.reshape(cost, (1,))])
         return y_f, (y_f, ok)
 
     jac, (y_f, ok) = jax.jacfwd(end, has_aux=True)(z)
     return y_f, jac, ok
+
+
+def _second_order(shooting, euler_lagrange, c0, z, args):
+    # y_f, its Jacobian and its second derivatives in z, by nested forward mode.
+    def first(z_):
+        y_f, jac, ok = _first_order(shooting, euler_lagrange, c0, z_, args)
+        return jac, (y_f, jac, ok)
+
+    second, (y_f, jac, ok) = jax.jacfwd(first, has_aux=True)(z)
+    return y_f, jac, second, ok
+
+
+def _data_tangents(*tangents) -> bool:
+    # Tangents in the problem's data (C₀, args, the Lagrangian, the options): the implicit
+    # function theorem's derivatives in `args`, which take plain forward mode.
+    return any(jax.tree_util.tree_leaves(t) for t in tangents)
+
+
+def _z_tangent(qdot0, t_qdot0, t_tf):
+    t_qdot0 = jnp.zeros_like(qdot0) if t_qdot0 is None else t_qdot0
+    t_tf = jnp.zeros((), qdot0.dtype) if t_tf is None else t_tf
+    return jnp.concatenate([t_qdot0, jnp.reshape(t_tf, (1,))])
+
+
+@eqx.filter_custom_jvp
+def _flow_one_by_one(shooting, euler_lagrange, c0, qdot0, t_f, args):
+    return lane_by_lane(_plain_flow, shooting, euler_lagrange, c0, qdot0, t_f, args)
+
+
+@_flow_one_by_one.def_jvp
+def _flow_one_by_one_jvp(primals, tangents):
+    shooting, euler_lagrange, c0, qdot0, t_f, args = primals
+    t_shooting, t_lagrange, t_c0, t_qdot0, t_tf, t_args = tangents
+    if _data_tangents(t_shooting, t_lagrange, t_c0, t_args):
+        return eqx.filter_jvp(_plain_flow, primals, tangents)
+    n = qdot0.shape[0]
+    z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+    # The Jacobian in z from the primal point alone, lane by lane, then contracted with
+    # each tangent: under the tracker's Jacobian (this rule vmapped over its tangents) the
+    # integration runs once per lane with n + 1 directions.
+    y_f, jac, ok = lane_by_lane(_first_order, shooting, euler_lagrange, c0, z, args)
+    dy = jac @ _z_tangent(qdot0, t_qdot0, t_tf)
+    return (y_f[:n], y_f[n : 2 * n], y_f[2 * n], ok), (dy[:n], dy[n : 2 * n], dy[2 * n], None)
 
 
 def _plain_flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args):
@@ -287,28 +378,24 @@ def _plain_flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args):
 
 @eqx.filter_custom_jvp
 def _flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args):
-    return _plain_flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args)
+    if not shooting.sequential(1):
+        return _plain_flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args)
+    return lane_by_lane(_plain_flow_derivatives, shooting, euler_lagrange, c0, qdot0, t_f, args)
 
 
 @_flow_derivatives.def_jvp
 def _flow_derivatives_jvp(primals, tangents):
     shooting, euler_lagrange, c0, qdot0, t_f, args = primals
     t_shooting, t_lagrange, t_c0, t_qdot0, t_tf, t_args = tangents
-    if any(jax.tree_util.tree_leaves(t) for t in (t_shooting, t_lagrange, t_c0, t_args)):
-        # Derivatives in the problem's data: plain forward mode.
+    if _data_tangents(t_shooting, t_lagrange, t_c0, t_args):
         return eqx.filter_jvp(_plain_flow_derivatives, primals, tangents)
     z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
-    dtype = z.dtype
-    t_qdot0 = jnp.zeros_like(qdot0) if t_qdot0 is None else t_qdot0
-    t_tf = jnp.zeros((), dtype) if t_tf is None else t_tf
-    t_z = jnp.concatenate([t_qdot0, jnp.reshape(t_tf, (1,))])
-
     # The second derivatives in z depend on the primal point alone: under a Jacobian (this
     # rule vmapped over tangents) they are formed once per point and contracted with each
     # tangent, instead of every tangent being carried through the integration.
-    def first(z_):
-        y_f, jac, ok = _first_order(shooting, euler_lagrange, c0, z_, args)
-        return jac, (y_f, jac, ok)
-
-    second, (y_f, jac, ok) = jax.jacfwd(first, has_aux=True)(z)
+    if shooting.sequential(2):
+        y_f, jac, second, ok = lane_by_lane(_second_order, shooting, euler_lagrange, c0, z, args)
+    else:
+        y_f, jac, second, ok = _second_order(shooting, euler_lagrange, c0, z, args)
+    t_z = _z_tangent(qdot0, t_qdot0, t_tf)
     return (y_f, jac, ok), (jac @ t_z, second @ t_z, None)

@@ -2,6 +2,7 @@
 
 import diffrax
 import jax
+import jax.extend
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -41,8 +42,10 @@ def test_straight_line_closed_form(flow, t_f):
 
 def test_straight_line_takes_one_step():
     shooting = Shooting()
-    sol = shooting._solve(EulerLagrange(SquaredSpeed()), C0, V, 2.0, None, diffrax.SaveAt(t1=True))
-    assert int(sol.stats["num_steps"]) == 1
+    _, ok, num_steps = shooting._solve(
+        EulerLagrange(SquaredSpeed()), C0, V, 2.0, None, diffrax.SaveAt(t1=True)
+    )
+    assert bool(ok) and int(num_steps) == 1
 
 
 def test_weighted_conserves_phi(flow):
@@ -99,10 +102,10 @@ def test_fixed_steps_match_diffeqsolve():
     el = EulerLagrange(WeightedSpeed())
     for steps in (4, 12):
         shooting = Shooting(solver=diffrax.Tsit5(), steps=steps)
-        sol = shooting._solve(el, C0, V, 1.3, None, diffrax.SaveAt(t1=True))
+        ys, solved, _ = shooting._solve(el, C0, V, 1.3, None, diffrax.SaveAt(t1=True))
         q_f, qdot_f, cost, ok = shooting.flow(el, C0, V, 1.3, None)
-        assert bool(ok)
-        for got, want in zip((q_f, qdot_f, cost), sol.ys):
+        assert bool(ok) and bool(solved)
+        for got, want in zip((q_f, qdot_f, cost), ys):
             np.testing.assert_allclose(got, want[-1], rtol=1e-13, atol=1e-13)
     nan = Shooting(solver=diffrax.Euler(), steps=1).flow(el, C0, V * jnp.nan, 1.0, None)
     assert not bool(nan[3]) and np.all(np.isnan(nan[0]))
@@ -171,3 +174,100 @@ def test_tracked_flow_is_near_the_accurate_one_and_not_the_same():
         for g, w in zip(got[:3], want[:3]):
             np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-5)
         assert max(float(jnp.max(jnp.abs(g - w))) for g, w in zip(got[:3], want[:3])) > 1e-13
+
+
+def test_lanes_choices():
+    for bad in ("serial", None, 1):
+        with pytest.raises(ValueError, match="`lanes` must be one of 'auto', 'sequential'"):
+            Shooting(lanes=bad)
+    auto = Shooting()
+    assert auto.lanes == "auto"
+    on_cpu = jax.default_backend() == "cpu"
+    # Auto: the second derivatives lane by lane on a CPU, the flow and its first
+    # derivatives side by side.
+    assert auto.sequential(2) is on_cpu and auto.sequential() is on_cpu
+    assert auto.sequential(1) is False and auto.sequential(0) is False
+    assert Shooting(lanes="sequential").sequential(0) is True
+    assert Shooting(lanes="vectorised").sequential() is False
+    assert Shooting(steps=4, lanes="sequential").sequential() is False  # fixed steps
+    assert Shooting().for_tracking().lanes == "auto"
+    assert Shooting(lanes="vectorised").for_tracking().lanes == "vectorised"
+
+
+def _scans_of_length(jaxpr, length: int) -> int:
+    # How many `scan`s of this trip count the jaxpr holds, sub-jaxprs included.
+    count = 0
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "scan" and eqn.params["length"] == length:
+            count += 1
+        for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+            count += _scans_of_length(sub, length)
+    return count
+
+
+def test_sequential_lanes_agree_with_vectorised_and_with_each_lane_alone():
+    # Three lanes that take different numbers of adaptive steps. Sequential lanes are
+    # integrated one by one (a scan over the 3 lanes in the program), each as it is alone;
+    # vectorised ones side by side. Values, first and second derivatives agree.
+    el = EulerLagrange(WeightedSpeed())
+    qdot0 = jnp.stack([V, 3 * V, -2 * V])
+    t_f = jnp.array([0.6, 1.3, 2.1])
+
+    def derivatives(shooting):
+        def one(v, t):
+            y_f, jac, ok = shooting.flow_derivatives(el, C0, v, t, None)
+            z = jnp.concatenate([v, t[None]])
+            second = jax.jacfwd(
+                lambda z_: shooting.flow_derivatives(el, C0, z_[:5], z_[5], None)[1]
+            )(z)
+            return y_f, jac, second, ok
+
+        return jax.vmap(one)
+
+    seq, vec = Shooting(lanes="sequential"), Shooting(lanes="vectorised")
+    jaxpr = jax.make_jaxpr(derivatives(seq))(qdot0, t_f).jaxpr
+    assert _scans_of_length(jaxpr, 3) >= 1
+    assert _scans_of_length(jax.make_jaxpr(derivatives(vec))(qdot0, t_f).jaxpr, 3) == 0
+    got = jax.jit(derivatives(seq))(qdot0, t_f)
+    want = jax.jit(derivatives(vec))(qdot0, t_f)
+    assert bool(jnp.all(got[3]))
+    for g, w in zip(got[:3], want[:3], strict=True):
+        assert bool(jnp.all(jnp.isfinite(g)))
+        np.testing.assert_allclose(g, w, rtol=1e-10, atol=1e-10)
+    assert float(jnp.max(jnp.abs(got[2]))) > 1e-3  # curved: non-zero second derivatives
+    alone = jax.jit(lambda v, t: seq.flow_derivatives(el, C0, v, t, None)[:2])
+    for i in range(3):
+        for g, w in zip(got[:2], alone(qdot0[i], t_f[i]), strict=True):
+            np.testing.assert_allclose(g[i], w, rtol=1e-13, atol=1e-13)
+
+    # The flow alone, and its Jacobian, lane by lane: the same.
+    def flow_jac(shooting):
+        def end(z):
+            return jnp.concatenate(shooting.flow(el, C0, z[:5], z[5], None)[:2])
+
+        return jax.jit(jax.vmap(jax.jacfwd(end)))
+
+    z = jnp.concatenate([qdot0, t_f[:, None]], axis=1)
+    np.testing.assert_allclose(flow_jac(seq)(z), flow_jac(vec)(z), rtol=1e-10, atol=1e-10)
+
+
+def test_non_finite_point_fails_alone():
+    # A NaN lane is integrated from zeros over t_f = 0 (one step) and reported failed; an
+    # adaptive solve of the NaN itself would reject steps until max_steps. Its neighbours
+    # in the batch are untouched.
+    el = EulerLagrange(WeightedSpeed())
+    for bad in (V.at[2].set(jnp.nan), V * jnp.inf):
+        _, ok, num_steps = Shooting()._solve(el, C0, bad, 1.3, None, diffrax.SaveAt(t1=True))
+        assert not bool(ok) and int(num_steps) == 1
+    for lanes in ("sequential", "vectorised"):
+        shooting = Shooting(lanes=lanes)
+        qdot0 = jnp.stack([V, V.at[2].set(jnp.nan), 2 * V])
+        t_f = jnp.array([1.3, 1.3, jnp.inf])
+        y_f, jac, ok = jax.jit(
+            jax.vmap(lambda v, t, s=shooting: s.flow_derivatives(el, C0, v, t, None))
+        )(qdot0, t_f)
+        assert ok.tolist() == [True, False, False]
+        assert bool(jnp.all(jnp.isnan(y_f[1:]))) and bool(jnp.all(jnp.isfinite(y_f[0])))
+        want = shooting.flow_derivatives(el, C0, V, 1.3, None)
+        np.testing.assert_allclose(y_f[0], want[0], rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(jac[0], want[1], rtol=1e-13, atol=1e-13)
