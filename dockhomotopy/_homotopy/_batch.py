@@ -551,6 +551,7 @@ def track_batch(
         # Before the anchors are converted (a copy): what cannot fit is refused first.
         check_fits(shape[0], shape[1], solver.record, what="track_batch")
     hom, anchors = prepare(fn, anchors, args, solver, homotopy, 2, "anchors")
+    pool_lanes(solver, hom)  # a map's bad `tracking_lanes` is refused before any work
     given_devices = devices
     devices = tuple(jax.devices() if devices is None else devices)
     if not devices:

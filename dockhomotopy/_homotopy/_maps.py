@@ -29,9 +29,12 @@ class AbstractHomotopy(eqx.Module):
 
     @property
     def tracking_lanes(self) -> str:
-        """How `track_batch`'s pools advance this map's lanes by default: "vectorised"
-        (side by side) or "sequential" (one after another, each with its own steps). The
-        maps below take it from their function (`declared_lanes`)."""
+        """How `track_batch`'s pools advance this map's lanes under
+        `NormalFlow(lanes="auto")`: "vectorised" (side by side) or "sequential" (one after
+        another, each with its own steps). The maps of this module take it from their
+        function: its `tracking_lanes` attribute, or that of the object it is a bound
+        method of (a problem's `residual`: `AbstractProblem.tracking_lanes`); else
+        "vectorised"."""
         return "vectorised"
 
     def target(self, w: Float[Array, " n"], a: Float[Array, " n"], args: Any) -> Float[Array, " n"]:

@@ -219,9 +219,8 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
         under `vmap`, the cheapest for maps that cost microseconds), "sequential" (one
         after another, each with its own steps, a stopped one skipped: for maps whose
         Jacobian costs milliseconds and varies from point to point), or "auto" (the
-        default): what the map asks for (`AbstractHomotopy.tracking_lanes`, from the
-        map's function: see `declared_lanes`). It changes the cost, not the curve: each
-        lane's steps are the same but for rounding.
+        default): what the map asks for (`AbstractHomotopy.tracking_lanes`). It changes
+        the cost, not the curve: each lane's steps are the same but for rounding.
 
     A path lands when the residual at alpha = 1, evaluated afresh, is within
     `residual_tol`, whether or not Newton's last step was within the answer tolerances. A
