@@ -10,10 +10,12 @@ accurate tolerances (`Shooting(tracking_tol=None)`), as before session 15; with
 session 16 (`Shooting.lanes`).
 
 Writes `results/weighted.json` (`weighted_before.json` with `--before`, `_vectorised` or
-`_sequential` appended with `--lanes`) and prints a table.
+`_sequential` appended with `--lanes`) and prints a table. `--once` skips the warm-up call
+(the time then includes compiling) and `--workers K` tracks in K worker processes (with
+`--no-pin`): for the large batches of the verified fraction.
 
     python benchmarks/bench_weighted.py [--anchors 16] [--before] [--lanes auto] [--kinds 1,2]
-        [--quick] [--no-pin]
+        [--once] [--workers K] [--quick] [--no-pin]
 
 `--quick` (the test suite's) is `--anchors 4 --kinds 1`.
 """
@@ -29,16 +31,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import _common  # noqa: E402
 
 
-def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str) -> dict:
+def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str, opts) -> dict:
     import equinox as eqx
 
     problem, args = dh.weighted_example(kind)
     shooting = dh.Shooting(tracking_tol=None if before else 1e-7, lanes=lanes)
     problem = eqx.tree_at(lambda p: p.shooting, problem, shooting)
-    options = dict(threads=1, workers=0, classify=False)
-    t0 = time.perf_counter()
-    dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(9), **options)
-    first = time.perf_counter() - t0
+    options = dict(threads=1, workers=opts.workers, classify=False)
+    first = None
+    if not opts.once:
+        t0 = time.perf_counter()
+        dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(9), **options)
+        first = time.perf_counter() - t0
     t0 = time.perf_counter()
     r = dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(0), **options)
     seconds = time.perf_counter() - t0
@@ -47,6 +51,8 @@ def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str) -> dict
         "anchors": anchors,
         "tracking_tol": None if before else problem.shooting.tracking_tol,
         "lanes": lanes,
+        "workers": opts.workers,
+        "once": opts.once,
         "sequential": problem.shooting.sequential(),
         "first_call_s": first,
         "s_per_path": seconds / anchors,
@@ -67,6 +73,14 @@ def main(argv=None) -> int:
         "--lanes", default="auto", choices=("auto", "sequential", "vectorised"),
         help="Shooting(lanes=...): the flow's lanes one by one, or side by side under vmap",
     )  # fmt: skip
+    parser.add_argument(
+        "--once", action="store_true",
+        help="no warm-up call: one call per kind, compile included (for large batches)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--workers", type=int, default=0,
+        help="worker processes of the measured calls (0: this process; use with --no-pin)",
+    )  # fmt: skip
     parser.add_argument("--quick", action="store_true", help="--anchors 4 --kinds 1")
     _common.add_output_options(parser, pin=True)
     opts = parser.parse_args(argv)
@@ -76,6 +90,8 @@ def main(argv=None) -> int:
         kinds = [int(k) for k in opts.kinds.split(",")]
     except ValueError:
         parser.error(f"--kinds must be a list of 1 and 2, got {opts.kinds!r}")
+    if opts.workers < 0:
+        parser.error("--workers must be >= 0")
     if opts.anchors < 1 or not set(kinds) <= {1, 2}:
         parser.error("--anchors must be >= 1 and --kinds a list of 1 and 2")
     pinned = _common.apply_output_options(opts, pin=True)
@@ -85,7 +101,7 @@ def main(argv=None) -> int:
 
     import dockhomotopy as dh
 
-    rows = [_row(dh, jax, np, kind, opts.anchors, opts.before, opts.lanes) for kind in kinds]
+    rows = [_row(dh, jax, np, kind, opts.anchors, opts.before, opts.lanes, opts) for kind in kinds]
     ratio = None
     if len(rows) == 2:
         ratio = rows[1]["s_per_path"] / rows[0]["s_per_path"]
