@@ -338,16 +338,18 @@ def _second_order(shooting, euler_lagrange, c0, z, args):
     return y_f, jac, second, ok
 
 
-def _data_tangents(*tangents) -> bool:
-    # Tangents in the problem's data (C₀, args, the Lagrangian, the options): the implicit
-    # function theorem's derivatives in `args`, which take plain forward mode.
-    return any(jax.tree_util.tree_leaves(t) for t in tangents)
-
-
-def _z_tangent(qdot0, t_qdot0, t_tf):
+def _in_z(primals, tangents):
+    # For the custom JVPs below: (z, t_z), the point (q̇(0), t_f) and its tangent, or None
+    # where the tangents move the problem's data (C₀, args, the Lagrangian, the options):
+    # the implicit function theorem's derivatives in `args`, which take plain forward mode.
+    _, _, _, qdot0, t_f, _ = primals
+    t_shooting, t_lagrange, t_c0, t_qdot0, t_tf, t_args = tangents
+    if any(jax.tree_util.tree_leaves(t) for t in (t_shooting, t_lagrange, t_c0, t_args)):
+        return None
     t_qdot0 = jnp.zeros_like(qdot0) if t_qdot0 is None else t_qdot0
     t_tf = jnp.zeros((), qdot0.dtype) if t_tf is None else t_tf
-    return jnp.concatenate([t_qdot0, jnp.reshape(t_tf, (1,))])
+    z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+    return z, jnp.concatenate([t_qdot0, jnp.reshape(t_tf, (1,))])
 
 
 @eqx.filter_custom_jvp
@@ -357,17 +359,16 @@ def _flow_one_by_one(shooting, euler_lagrange, c0, qdot0, t_f, args):
 
 @_flow_one_by_one.def_jvp
 def _flow_one_by_one_jvp(primals, tangents):
-    shooting, euler_lagrange, c0, qdot0, t_f, args = primals
-    t_shooting, t_lagrange, t_c0, t_qdot0, t_tf, t_args = tangents
-    if _data_tangents(t_shooting, t_lagrange, t_c0, t_args):
+    in_z = _in_z(primals, tangents)
+    if in_z is None:
         return eqx.filter_jvp(_plain_flow, primals, tangents)
-    n = qdot0.shape[0]
-    z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+    (shooting, euler_lagrange, c0, _, _, args), (z, t_z) = primals, in_z
+    n = z.shape[0] - 1
     # The Jacobian in z from the primal point alone, lane by lane, then contracted with
     # each tangent: under the tracker's Jacobian (this rule vmapped over its tangents) the
     # integration runs once per lane with n + 1 directions.
     y_f, jac, ok = lane_by_lane(_first_order, shooting, euler_lagrange, c0, z, args)
-    dy = jac @ _z_tangent(qdot0, t_qdot0, t_tf)
+    dy = jac @ t_z
     return (y_f[:n], y_f[n : 2 * n], y_f[2 * n], ok), (dy[:n], dy[n : 2 * n], dy[2 * n], None)
 
 
@@ -385,11 +386,10 @@ def _flow_derivatives(shooting, euler_lagrange, c0, qdot0, t_f, args):
 
 @_flow_derivatives.def_jvp
 def _flow_derivatives_jvp(primals, tangents):
-    shooting, euler_lagrange, c0, qdot0, t_f, args = primals
-    t_shooting, t_lagrange, t_c0, t_qdot0, t_tf, t_args = tangents
-    if _data_tangents(t_shooting, t_lagrange, t_c0, t_args):
+    in_z = _in_z(primals, tangents)
+    if in_z is None:
         return eqx.filter_jvp(_plain_flow_derivatives, primals, tangents)
-    z = jnp.concatenate([qdot0, jnp.reshape(t_f, (1,))])
+    (shooting, euler_lagrange, c0, _, _, args), (z, t_z) = primals, in_z
     # The second derivatives in z depend on the primal point alone: under a Jacobian (this
     # rule vmapped over tangents) they are formed once per point and contracted with each
     # tangent, instead of every tangent being carried through the integration.
@@ -397,5 +397,4 @@ def _flow_derivatives_jvp(primals, tangents):
         y_f, jac, second, ok = lane_by_lane(_second_order, shooting, euler_lagrange, c0, z, args)
     else:
         y_f, jac, second, ok = _second_order(shooting, euler_lagrange, c0, z, args)
-    t_z = _z_tangent(qdot0, t_qdot0, t_tf)
     return (y_f, jac, ok), (jac @ t_z, second @ t_z, None)
