@@ -37,7 +37,8 @@ def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str, opts) -
     problem, args = dh.weighted_example(kind)
     shooting = dh.Shooting(tracking_tol=None if before else 1e-7, lanes=lanes)
     problem = eqx.tree_at(lambda p: p.shooting, problem, shooting)
-    options = dict(threads=1, workers=opts.workers, classify=False)
+    threads = None if opts.workers else 1  # workers are for a call that names no threads
+    options = dict(threads=threads, workers=opts.workers, classify=False)
     first = None
     if not opts.once:
         t0 = time.perf_counter()
