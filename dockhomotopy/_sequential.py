@@ -13,6 +13,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+LANE_CHOICES = ("auto", "sequential", "vectorised")
+"""The values of `Shooting.lanes` and `NormalFlow.lanes`: "auto", or the two ways lanes run."""
+
 
 def _bits(x):
     # The array's bits, so that NaNs and signed zeros compare as they are stored.

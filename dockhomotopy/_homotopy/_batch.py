@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from .._sequential import map_lanes
+from .._sequential import LANE_CHOICES, map_lanes
 from . import _iterate, _stored, _workers
 from ._fresh import fresh as fresh_map
 from ._implicit import stop_gradient_arrays
@@ -143,7 +143,7 @@ def pool_lanes(solver, homotopy) -> str:
     lanes = getattr(solver, "lanes", "auto")
     if lanes == "auto":
         lanes = homotopy.tracking_lanes
-    if lanes not in ("vectorised", "sequential"):
+    if lanes not in LANE_CHOICES[1:]:
         raise ValueError(
             f"a map's `tracking_lanes` must be 'vectorised' or 'sequential', got {lanes!r}"
         )

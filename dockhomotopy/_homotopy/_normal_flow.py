@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from .._sequential import LANE_CHOICES
 from .._xla import materialise
 from ._endgame import Landing, land_on_one
 from ._interpolation import CurvePoint, hermite, select
@@ -122,7 +123,6 @@ class NormalFlowState(eqx.Module):
 
 
 CORRECTOR_TESTS = ("step", "estimate")
-POOL_LANES = ("auto", "vectorised", "sequential")
 
 # A failed landing is tried again with this many more chord iterations (see `NormalFlow`).
 RETRY_CHORDS = 3
@@ -286,8 +286,8 @@ class NormalFlow(AbstractTracker[NormalFlowState]):
             max_steps=1, max_corrector_iters=1, endgame_iters=1, restarts=0, endgame_chords=0
         ).items():
             check_integer(name, field, getattr(self, field), low)
-        if self.lanes not in POOL_LANES:
-            raise ValueError(f"{name}: `lanes` must be one of {POOL_LANES}, got {self.lanes!r}")
+        if self.lanes not in LANE_CHOICES:
+            raise ValueError(f"{name}: `lanes` must be one of {LANE_CHOICES}, got {self.lanes!r}")
         if self.corrector_test not in CORRECTOR_TESTS:
             raise ValueError(
                 f"{name}: `corrector_test` must be one of {CORRECTOR_TESTS}, got "

@@ -9,11 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, PyTree, Scalar
 
-from .._sequential import lane_by_lane
+from .._sequential import LANE_CHOICES, lane_by_lane
 from ._euler_lagrange import EulerLagrange
-
-LANES = ("auto", "sequential", "vectorised")
-"""The values of `Shooting.lanes`."""
 
 
 def _normalised_field(tau, y, data):
@@ -77,9 +74,9 @@ class Shooting(eqx.Module):
     lanes: str = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
-        if self.lanes not in LANES:
+        if self.lanes not in LANE_CHOICES:
             raise ValueError(
-                f"Shooting: `lanes` must be one of {', '.join(map(repr, LANES))}, "
+                f"Shooting: `lanes` must be one of {', '.join(map(repr, LANE_CHOICES))}, "
                 f"got {self.lanes!r}"
             )
         if self.steps is not None and not (isinstance(self.steps, int) and self.steps >= 1):
