@@ -7,6 +7,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from jaxtyping import Array, Bool, Float, PyTree, Scalar
 
 from .._sequential import LANE_CHOICES, lane_by_lane
@@ -19,6 +20,46 @@ def _normalised_field(tau, y, data):
     euler_lagrange, t_f, args = data
     dy = euler_lagrange.vector_field(t_f * tau, y, args)
     return tuple(t_f * d for d in dy)
+
+
+def _variational_field(tau, y, data):
+    # The flow's state s = (q, q̇, c, t_f), with t_f a constant of the motion, and its
+    # derivatives in z = (q̇(0), t_f): P = ∂s/∂z and, if y has it, H = ∂²s/∂z². With
+    # G(τ, s) = t_f f(t_f τ, (q, q̇, c)) (the normalised field), dP/dτ = DG P and
+    # dH/dτ = D²G[P, P] + DG H, each formed by forward mode through G alone.
+    equations, _, args = data
+    s = y[0]
+    n = (s.shape[0] - 2) // 2
+
+    def field(s_):
+        q, qdot, c, t_f = s_[:n], s_[n : 2 * n], s_[2 * n], s_[2 * n + 1]
+        dq, dqdot, dc = equations.vector_field(t_f * tau, (q, qdot, c), args)
+        return jnp.concatenate([t_f * dq, t_f * dqdot, jnp.reshape(t_f * dc, (1,)), 0 * t_f[None]])
+
+    def first(s_, p_):
+        # G(s) and DG(s) P, one column of P per direction.
+        tangent = lambda v: jax.jvp(field, (s_,), (v,))
+        return jax.vmap(tangent, in_axes=1, out_axes=(None, 1))(p_)
+
+    if len(y) == 2:
+        return first(s, y[1])
+    _, p, h = y
+    # d/dε of (G, DG P) at (s + ε P_j, P + ε H_j), for each direction j: the second term's
+    # tangent is D²G[P, P_j] + DG H_j.
+    second = lambda p_j, h_j: jax.jvp(first, (s, p), (p_j, h_j))
+    (g, dp), (_, dh) = jax.vmap(second, in_axes=(1, 2), out_axes=((None, None), (1, 2)))(p, h)
+    return g, dp, dh
+
+
+class _FlowNorm(eqx.Module):
+    # The step-size controller's norm of a variational state: that of (q, q̇, c) alone,
+    # as for the flow by itself, so that both take the same steps.
+    n: int = eqx.field(static=True)
+
+    def __call__(self, error):
+        s = error[0]
+        n = self.n
+        return optx.rms_norm((s[:n], s[n : 2 * n], s[2 * n]))
 
 
 class Shooting(eqx.Module):
@@ -126,8 +167,11 @@ class Shooting(eqx.Module):
         y0 = (c0, qdot0, jnp.zeros((), jnp.result_type(c0, qdot0, t_f)))
         return self._diffeqsolve(euler_lagrange, y0, t_f, args, saveat)
 
-    def _diffeqsolve(self, equations, y0, t_f, args, saveat):
-        # Any equations with a `vector_field(t, y, args)` over the normalised time.
+    def _diffeqsolve(
+        self, equations, y0, t_f, args, saveat, field=_normalised_field, norm=optx.rms_norm
+    ):
+        # Any equations with a `vector_field(t, y, args)` over the normalised time (or
+        # `_variational_field` over them, with its `_FlowNorm`).
         # **Returns:** `(ys, ok, num_steps)`, ys NaN where the solve failed. A non-finite
         # y0 or t_f is integrated from zeros over t_f = 0 instead (one step, then reported
         # failed): an adaptive solve of NaN rejects every step until `max_steps`
@@ -138,13 +182,13 @@ class Shooting(eqx.Module):
         y0 = tuple(jnp.where(finite, y, jnp.zeros_like(y)) for y in y0)
         t_f = jnp.where(finite, t_f, jnp.zeros_like(t_f))
         if self.steps is None:
-            controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
+            controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol, norm=norm)
             dt0, max_steps = self.dt0, self.max_steps
         else:
             controller = diffrax.ConstantStepSize()
             dt0, max_steps = 1.0 / self.steps, self.steps
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(_normalised_field),
+            diffrax.ODETerm(field),
             self.solver,
             t0=0.0,
             t1=1.0,
@@ -197,8 +241,12 @@ class Shooting(eqx.Module):
     ) -> tuple[Float[Array, " 2n+1"], Float[Array, "2n+1 n+1"], Bool[Array, ""]]:
         """The end of the extremal and its first derivatives in (q̇(0), t_f).
 
-        The derivatives are forward-mode sensitivities of the integration (of the discrete
-        solution, step-size control included). Differentiating the result again, as the
+        For an adaptive solve, the derivatives are those of the Runge–Kutta steps the flow
+        takes, with their sizes held: the variational equations, integrated alongside the
+        flow on its own steps (to rounding, forward mode through the solve, without the
+        derivatives of the step-size control; measured 1.3x cheaper for first derivatives
+        and 1.5x for second ones, `benchmarks/README.md`, "Session 17"). For fixed `steps`
+        they are forward mode through the steps. Differentiating the result again, as the
         tracker's Jacobian of Problem 2's residual does, goes through a custom JVP: it
         forms the second derivatives in (q̇(0), t_f) once, from the primal point alone,
         and contracts them with every tangent. Plain nested forward mode would carry each
@@ -313,7 +361,11 @@ def _plain_flow(shooting, euler_lagrange, c0, qdot0, t_f, args):
 
 
 def _first_order(shooting, euler_lagrange, c0, z, args):
-    # y_f and its Jacobian in z = (q̇(0), t_f), by forward mode through the integration.
+    # y_f and its Jacobian in z = (q̇(0), t_f).
+    if shooting.steps is None:
+        y_f, jac, _, ok = _variational(shooting, euler_lagrange, c0, z, args, order=1)
+        return y_f, jac, ok
+    # Fixed steps: forward mode through the steps themselves.
     n = z.shape[0] - 1
 
     def end(z_):
@@ -326,13 +378,40 @@ def _first_order(shooting, euler_lagrange, c0, z, args):
 
 
 def _second_order(shooting, euler_lagrange, c0, z, args):
-    # y_f, its Jacobian and its second derivatives in z, by nested forward mode.
+    # y_f, its Jacobian and its second derivatives in z.
+    if shooting.steps is None:
+        return _variational(shooting, euler_lagrange, c0, z, args, order=2)
+
     def first(z_):
         y_f, jac, ok = _first_order(shooting, euler_lagrange, c0, z_, args)
         return jac, (y_f, jac, ok)
 
     second, (y_f, jac, ok) = jax.jacfwd(first, has_aux=True)(z)
     return y_f, jac, second, ok
+
+
+def _variational(shooting, euler_lagrange, c0, z, args, order):
+    # An adaptive solve's y_f and its derivatives in z up to `order` (1 or 2), with the
+    # variational equations integrated alongside the flow (`_variational_field`), on the
+    # flow's own steps (`_FlowNorm`). These are the derivatives of the Runge–Kutta steps
+    # taken, with the step sizes held: forward mode through the adaptive solve also
+    # differentiates the controller's choice of steps, which costs as much again in the
+    # solver's bookkeeping (measured: `benchmarks/README.md`, "Session 17"). Returns
+    # `(y_f, jac, second, ok)`, second None for order 1; where the solve failed y_f is NaN
+    # and the derivatives zero, as forward mode through `_plain_flow` gives.
+    n = z.shape[0] - 1
+    dtype = jnp.result_type(c0, z)
+    s0 = jnp.concatenate([c0, z[:n], jnp.zeros((1,), dtype), z[n:]]).astype(dtype)
+    p0 = jnp.zeros((2 * n + 2, n + 1), dtype)
+    p0 = p0.at[n : 2 * n, :n].set(jnp.eye(n, dtype=dtype)).at[2 * n + 1, n].set(1.0)
+    y0 = (s0, p0) if order == 1 else (s0, p0, jnp.zeros((2 * n + 2, n + 1, n + 1), dtype))
+    ys, ok, _ = shooting._diffeqsolve(
+        euler_lagrange, y0, z[n], args, diffrax.SaveAt(t1=True), _variational_field, _FlowNorm(n)
+    )
+    ends = [y[-1, : 2 * n + 1] for y in ys]
+    derivatives = [jnp.where(ok, d, jnp.zeros_like(d)) for d in ends[1:]]
+    second = derivatives[1] if order == 2 else None
+    return ends[0], derivatives[0], second, ok
 
 
 def _in_z(primals, tangents):

@@ -145,6 +145,54 @@ def test_flow_derivatives_second_order_rule():
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
 
 
+def test_variational_derivatives_of_an_adaptive_solve():
+    # An adaptive solve's first and second derivatives in z = (q̇(0), t_f) come from the
+    # variational equations integrated alongside the flow, on the flow's own steps: those
+    # of forward mode through the solve (which also differentiates the choice of steps) to
+    # rounding, the values the flow's own. A failed solve: NaN values, zero derivatives.
+    from dockhomotopy._ocp._shooting import (
+        _FlowNorm,
+        _plain_flow,
+        _second_order,
+        _variational_field,
+    )
+
+    shooting = Shooting(rtol=1e-8, atol=1e-8)
+    el = EulerLagrange(WeightedSpeed())
+    z = jnp.concatenate([3 * V, jnp.array([1.7])])
+
+    def end(z_):
+        q_f, qdot_f, cost, _ = _plain_flow(shooting, el, C0, z_[:5], z_[5], None)
+        return jnp.concatenate([q_f, qdot_f, cost[None]])
+
+    def nested(z_):
+        jac = jax.jacfwd(end)
+        return end(z_), jac(z_), jax.jacfwd(jac)(z_)
+
+    y_f, jac, second, ok = jax.jit(lambda z_: _second_order(shooting, el, C0, z_, None))(z)
+    want = jax.jit(nested)(z)
+    assert bool(ok)
+    np.testing.assert_allclose(y_f, want[0], rtol=1e-14, atol=1e-14)
+    for got, expected in ((jac, want[1]), (second, want[2])):
+        scale = float(jnp.max(jnp.abs(expected)))
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-10 * scale)
+    assert float(jnp.max(jnp.abs(second))) > 1e-2  # curved extremals
+
+    # The same steps as the flow alone.
+    flow_steps = shooting._solve(el, C0, z[:5], z[5], None, diffrax.SaveAt(t1=True))[2]
+    s0 = jnp.concatenate([C0, z[:5], jnp.zeros(1), z[5:]])
+    p0 = jnp.zeros((12, 6)).at[5:10, :5].set(jnp.eye(5)).at[11, 5].set(1.0)
+    saveat = diffrax.SaveAt(t1=True)
+    variational = shooting._diffeqsolve(
+        el, (s0, p0), z[5], None, saveat, _variational_field, _FlowNorm(5)
+    )
+    assert int(flow_steps) > 20 and int(variational[2]) == int(flow_steps)
+
+    bad = jax.jit(lambda z_: _second_order(shooting, el, C0, z_, None))(z.at[0].set(jnp.nan))
+    assert not bool(bad[3]) and bool(jnp.all(jnp.isnan(bad[0])))
+    assert not bool(jnp.any(bad[1])) and not bool(jnp.any(bad[2]))
+
+
 def test_for_tracking_loosens_an_adaptive_solve_only():
     cheap = Shooting().for_tracking()
     assert (cheap.rtol, cheap.atol, cheap.tracking_tol) == (1e-7, 1e-7, None)
