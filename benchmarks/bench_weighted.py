@@ -5,17 +5,17 @@ For each kind: `dh.solve(problem, args, num_anchors=N, key=PRNGKey(9), threads=1
 workers=0, classify=False)` once to compile (the same size), then the measured call with
 `PRNGKey(0)`. Per path: seconds, Jacobians, the outcome codes, the verified answers (roots
 and answers at a bound) and the cheapest root. With `--before`, the shooting tracks on its
-accurate tolerances (`Shooting(tracking_tol=None)`), as before session 15; with
-`--lanes vectorised`, the flow's lanes are integrated side by side under `vmap`, as before
-session 16 (`Shooting.lanes`).
+accurate tolerances (`Shooting(tracking_tol=None)`), as before session 15, and with
+`--tracking-tol X` at rtol = atol = X; with `--lanes vectorised`, the flow's lanes are
+integrated side by side under `vmap`, as before session 16 (`Shooting.lanes`).
 
 Writes `results/weighted.json` (`weighted_before.json` with `--before`, `_vectorised` or
-`_sequential` appended with `--lanes`) and prints a table. `--once` skips the warm-up call
-(the time then includes compiling) and `--workers K` tracks in K worker processes (with
-`--no-pin`): for the large batches of the verified fraction.
+`_sequential` appended with `--lanes`, `_tolX` with `--tracking-tol`) and prints a table.
+`--once` skips the warm-up call (the time then includes compiling) and `--workers K` tracks
+in K worker processes (with `--no-pin`): for the large batches of the verified fraction.
 
-    python benchmarks/bench_weighted.py [--anchors 16] [--before] [--lanes auto] [--kinds 1,2]
-        [--once] [--workers K] [--quick] [--no-pin]
+    python benchmarks/bench_weighted.py [--anchors 16] [--before] [--tracking-tol X]
+        [--lanes auto] [--kinds 1,2] [--once] [--workers K] [--quick] [--no-pin]
 
 `--quick` (the test suite's) is `--anchors 4 --kinds 1`.
 """
@@ -35,7 +35,8 @@ def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str, opts) -
     import equinox as eqx
 
     problem, args = dh.weighted_example(kind)
-    shooting = dh.Shooting(tracking_tol=None if before else 1e-7, lanes=lanes)
+    tol = dh.Shooting().tracking_tol if opts.tracking_tol is None else opts.tracking_tol
+    shooting = dh.Shooting(tracking_tol=None if before else tol, lanes=lanes)
     problem = eqx.tree_at(lambda p: p.shooting, problem, shooting)
     threads = None if opts.workers else 1  # workers are for a call that names no threads
     options = dict(threads=threads, workers=opts.workers, classify=False)
@@ -71,6 +72,12 @@ def main(argv=None) -> int:
     parser.add_argument("--kinds", default="1,2", help="which kinds, e.g. 1,2 or 1")
     parser.add_argument("--before", action="store_true", help="track on the accurate map")
     parser.add_argument(
+        "--tracking-tol",
+        type=float,
+        default=None,
+        help="the tracked map's tolerance (Shooting.tracking_tol; default: its default)",
+    )
+    parser.add_argument(
         "--lanes", default="auto", choices=("auto", "sequential", "vectorised"),
         help="Shooting(lanes=...): the flow's lanes one by one, or side by side under vmap",
     )  # fmt: skip
@@ -93,6 +100,8 @@ def main(argv=None) -> int:
         parser.error(f"--kinds must be a list of 1 and 2, got {opts.kinds!r}")
     if opts.workers < 0:
         parser.error("--workers must be >= 0")
+    if opts.tracking_tol is not None and not 0 < opts.tracking_tol < 1:
+        parser.error("--tracking-tol must be in (0, 1)")
     if opts.anchors < 1 or not set(kinds) <= {1, 2}:
         parser.error("--anchors must be >= 1 and --kinds a list of 1 and 2")
     pinned = _common.apply_output_options(opts, pin=True)
@@ -108,6 +117,7 @@ def main(argv=None) -> int:
         ratio = rows[1]["s_per_path"] / rows[0]["s_per_path"]
     name = "weighted_before" if opts.before else "weighted"
     name += "" if opts.lanes == "auto" else f"_{opts.lanes}"
+    name += "" if opts.tracking_tol is None else f"_tol{opts.tracking_tol:g}"
     path = _common.write_json(name, {"pinned": pinned, "rows": rows, "kind2_over_kind1": ratio})
     print(_common.table(rows, ["kind", "anchors", "s_per_path", "jacobians_per_path",
                                "verified_answers", "best_cost"]))  # fmt: skip
