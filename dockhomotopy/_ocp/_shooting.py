@@ -244,16 +244,16 @@ class Shooting(eqx.Module):
         For an adaptive solve, the derivatives are those of the Runge–Kutta steps the flow
         takes, with their sizes held: the variational equations, integrated alongside the
         flow on its own steps (to rounding, forward mode through the solve, without the
-        derivatives of the step-size control; measured 1.3x cheaper for first derivatives
-        and 1.5x for second ones, `benchmarks/README.md`, "Session 17"). For fixed `steps`
-        they are forward mode through the steps. Differentiating the result again, as the
-        tracker's Jacobian of Problem 2's residual does, goes through a custom JVP: it
-        forms the second derivatives in (q̇(0), t_f) once, from the primal point alone,
-        and contracts them with every tangent. Plain nested forward mode would carry each
-        of the Jacobian's tangents through the integration, the multipliers' directions
-        included, in which the flow does not vary. Tangents in `c0`, `args` or the
-        Lagrangian (the implicit function theorem's derivatives in `args`) fall back to
-        plain forward mode.
+        derivatives of the step-size control; measured 1.2-1.3x cheaper for first
+        derivatives and 1.5x for second ones, `benchmarks/README.md`, "Session 17"). For
+        fixed `steps` they are forward mode through the steps. Differentiating the result
+        again, as the tracker's Jacobian of Problem 2's residual does, goes through a
+        custom JVP: it forms the second derivatives in (q̇(0), t_f) once, from the primal
+        point alone, and contracts them with every tangent. Plain nested forward mode
+        would carry each of the Jacobian's tangents through the integration, the
+        multipliers' directions included, in which the flow does not vary. Tangents in
+        `c0`, `args` or the Lagrangian (the implicit function theorem's derivatives in
+        `args`) fall back to plain forward mode.
 
         **Arguments:** as for `flow` (`c0` and `qdot0` of shape `(n,)`).
 
@@ -395,8 +395,8 @@ def _variational(shooting, euler_lagrange, c0, z, args, order):
     # variational equations integrated alongside the flow (`_variational_field`), on the
     # flow's own steps (`_FlowNorm`). These are the derivatives of the Runge–Kutta steps
     # taken, with the step sizes held: forward mode through the adaptive solve also
-    # differentiates the controller's choice of steps, which costs as much again in the
-    # solver's bookkeeping (measured: `benchmarks/README.md`, "Session 17"). Returns
+    # carries every tangent through the solver's bookkeeping and its controller, which
+    # made second derivatives 1.5x dearer (`benchmarks/README.md`, "Session 17"). Returns
     # `(y_f, jac, second, ok)`, second None for order 1; where the solve failed y_f is NaN
     # and the derivatives zero, as forward mode through `_plain_flow` gives.
     n = z.shape[0] - 1
