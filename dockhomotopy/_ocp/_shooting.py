@@ -34,7 +34,8 @@ def _variational_field(tau, y, data):
     def field(s_):
         q, qdot, c, t_f = s_[:n], s_[n : 2 * n], s_[2 * n], s_[2 * n + 1]
         dq, dqdot, dc = equations.vector_field(t_f * tau, (q, qdot, c), args)
-        return jnp.concatenate([t_f * dq, t_f * dqdot, jnp.reshape(t_f * dc, (1,)), 0 * t_f[None]])
+        constant = jnp.zeros((1,), s_.dtype)  # dt_f/dτ
+        return jnp.concatenate([t_f * dq, t_f * dqdot, jnp.reshape(t_f * dc, (1,)), constant])
 
     def first(s_, p_):
         # G(s) and DG(s) P, one column of P per direction.
@@ -400,11 +401,7 @@ def _variational(shooting, euler_lagrange, c0, z, args, order):
     # `(y_f, jac, second, ok)`, second None for order 1; where the solve failed y_f is NaN
     # and the derivatives zero, as forward mode through `_plain_flow` gives.
     n = z.shape[0] - 1
-    dtype = jnp.result_type(c0, z)
-    s0 = jnp.concatenate([c0, z[:n], jnp.zeros((1,), dtype), z[n:]]).astype(dtype)
-    p0 = jnp.zeros((2 * n + 2, n + 1), dtype)
-    p0 = p0.at[n : 2 * n, :n].set(jnp.eye(n, dtype=dtype)).at[2 * n + 1, n].set(1.0)
-    y0 = (s0, p0) if order == 1 else (s0, p0, jnp.zeros((2 * n + 2, n + 1, n + 1), dtype))
+    y0 = _variational_start(c0, z, order)
     ys, ok, _ = shooting._diffeqsolve(
         euler_lagrange, y0, z[n], args, diffrax.SaveAt(t1=True), _variational_field, _FlowNorm(n)
     )
@@ -412,6 +409,19 @@ def _variational(shooting, euler_lagrange, c0, z, args, order):
     derivatives = [jnp.where(ok, d, jnp.zeros_like(d)) for d in ends[1:]]
     second = derivatives[1] if order == 2 else None
     return ends[0], derivatives[0], second, ok
+
+
+def _variational_start(c0, z, order):
+    # The variational state at τ = 0: s = (C₀, q̇(0), 0, t_f), P = ∂s/∂z (ones where s
+    # holds z) and, for order 2, H = 0.
+    n = z.shape[0] - 1
+    dtype = jnp.result_type(c0, z)
+    s0 = jnp.concatenate([c0, z[:n], jnp.zeros((1,), dtype), z[n:]])
+    p0 = jnp.zeros((2 * n + 2, n + 1), dtype)
+    p0 = p0.at[n : 2 * n, :n].set(jnp.eye(n, dtype=dtype)).at[2 * n + 1, n].set(1.0)
+    if order == 1:
+        return s0, p0
+    return s0, p0, jnp.zeros((2 * n + 2, n + 1, n + 1), dtype)
 
 
 def _in_z(primals, tangents):

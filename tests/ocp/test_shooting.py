@@ -155,6 +155,7 @@ def test_variational_derivatives_of_an_adaptive_solve():
         _plain_flow,
         _second_order,
         _variational_field,
+        _variational_start,
     )
 
     shooting = Shooting(rtol=1e-8, atol=1e-8)
@@ -180,11 +181,10 @@ def test_variational_derivatives_of_an_adaptive_solve():
 
     # The same steps as the flow alone.
     flow_steps = shooting._solve(el, C0, z[:5], z[5], None, diffrax.SaveAt(t1=True))[2]
-    s0 = jnp.concatenate([C0, z[:5], jnp.zeros(1), z[5:]])
-    p0 = jnp.zeros((12, 6)).at[5:10, :5].set(jnp.eye(5)).at[11, 5].set(1.0)
     saveat = diffrax.SaveAt(t1=True)
+    start = _variational_start(C0, z, 1)
     variational = shooting._diffeqsolve(
-        el, (s0, p0), z[5], None, saveat, _variational_field, _FlowNorm(5)
+        el, start, z[5], None, saveat, _variational_field, _FlowNorm(5)
     )
     assert int(flow_steps) > 20 and int(variational[2]) == int(flow_steps)
 
