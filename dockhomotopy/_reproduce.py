@@ -166,8 +166,13 @@ class ReproduceReport:
     - `square_system`: Example 2 as the paper's square system: `(rank, points)` from
         `TrivialDockingProblem.final_time_curve` (None when Example 2 has no solution).
     - `square_seconds`: how long that took.
-    - `zero_curve`: the summary of Example 3's zero curve drawn as Figure 7 (anchor index,
-        result, points, arc length, `alpha_turns`, and the `s`, `alpha`, `t_f` samples).
+    - `zero_curve`: the summary of Example 3's zero curve drawn as Figure 7: its anchor
+        index, result, the solution it reached (`solution`, 0 for the cheapest, with its
+        `solution_t_f` and `solution_cost`), points, arc length, `alpha_turns`, the `s`,
+        `alpha`, `t_f` samples, and of the whole batch `curves`, `turning_curves` (those
+        that turn back in alpha at least once) and `max_alpha_turns`. The curve is the one
+        that turns back most among the paths to the cheapest root, or, where none of those
+        turns back, among the paths to any root.
     - `curve`: that recorded curve itself (a `Curve`).
     - `notes`: the paragraphs that explain the differences from the paper.
     """
@@ -273,30 +278,49 @@ class ReproduceReport:
 
 
 def _pick_zero_curve(report: SolveReport):
-    # The recorded curve of a path to the best solution with the most alpha turning points
-    # (the most telling Figure 7); failing any solution, the longest curve tracked.
+    # Figure 7's curve: of the paths to the cheapest root, the one whose alpha turns back
+    # most often (the longest on ties). Where none of them turns back but a path to another
+    # root does, that root's most turning path instead: the figure is there to show a curve
+    # that continuation in alpha could not follow. Failing any solution, the longest curve.
+    # **Returns:** `(index, curve, turns)`, `turns` the count of every path, `(N,)`.
     curves = report.track.curve
     count = np.asarray(curves.count)
     alpha = np.asarray(curves.alpha)
     arclength = np.asarray(report.track.stats["arclength"])
-    candidates = report.best.anchors if report.best is not None else np.arange(count.size)
-    turns = [(alpha_turns(alpha[i, : count[i]]), float(arclength[i]), int(i)) for i in candidates]
-    _, _, index = max(turns)
-    return index, jax.tree_util.tree_map(lambda x: x[index], curves)
+    turns = np.array([alpha_turns(alpha[i, : count[i]]) for i in range(count.size)], int)
+    if report.solutions:
+        best = np.asarray(report.solutions[0].anchors)
+        reached = np.concatenate([np.asarray(s.anchors) for s in report.solutions])
+        candidates = best if turns[best].max() > 0 or turns[reached].max() == 0 else reached
+    else:
+        candidates = np.arange(count.size)
+    index = int(max(candidates, key=lambda i: (turns[i], arclength[i], i)))
+    return index, jax.tree_util.tree_map(lambda x: x[index], curves), turns
 
 
-def _zero_curve_summary(case: ReproducedCase, index: int, curve) -> dict:
+def _zero_curve_summary(case: ReproducedCase, index: int, curve, turns) -> dict:
     count = int(curve.count)
     alpha = np.asarray(curve.alpha)[:count]
+    solutions = case.report.solutions
+    # Which solution (0: the cheapest) the path reached, if any.
+    reached = [k for k, s in enumerate(solutions) if index in np.asarray(s.anchors)]
+    solution = reached[0] if reached else None
     return {
         "anchor_index": index,
         "anchor": np.asarray(case.anchors[index]).tolist(),
         "result": str(case.report.track.result_names()[index]),
-        # The curve was picked among the paths to the best solution whenever there is one.
+        # The curve was picked among the paths to a solution whenever there is one.
         "reached": case.report.best is not None,
+        "solution": solution,
+        "solution_t_f": None if solution is None else float(solutions[solution].t_f),
+        "solution_cost": None if solution is None else float(solutions[solution].cost),
         "points": count,
         "arclength": float(np.asarray(case.report.track.stats["arclength"])[index]),
         "alpha_turns": alpha_turns(alpha),
+        # Every path's curve of the batch: how many turn back in alpha, and at most how often.
+        "curves": int(turns.size),
+        "turning_curves": int(np.count_nonzero(turns)),
+        "max_alpha_turns": int(turns.max()),
         "s": np.asarray(curve.s)[:count].tolist(),
         "alpha": alpha.tolist(),
         FINAL_TIME: np.asarray(curve.w)[:count, -1].tolist(),
@@ -362,10 +386,25 @@ def _example2_note(cases, square) -> list[str]:
 
 def _example3_note(case: ReproducedCase, zero: dict) -> str:
     if zero["reached"]:
+        if zero["solution"] == 0:
+            root = "the cheapest root"
+        else:
+            root = (
+                f"a root at t_f = {zero['solution_t_f']:.4f} s (cost {zero['solution_cost']:.2f}; "
+                "no curve to the cheapest root turns back in alpha)"
+            )
+        turns = zero["alpha_turns"]
+        shape = (
+            f"alpha turns back {turns} times on the way to alpha = 1, so continuation in "
+            "alpha alone could not follow it"
+            if turns
+            else "alpha rises monotonically along it"
+        )
         curve = (
             f"Fig. 7 plots alpha against arc length along the zero curve from anchor "
-            f"#{zero['anchor_index']}: alpha turns back {zero['alpha_turns']} times on "
-            "the way to alpha = 1, which is why continuation in alpha alone would fail."
+            f"#{zero['anchor_index']} to {root}: {shape}. Of the {zero['curves']} curves "
+            f"tracked, {zero['turning_curves']} turn back in alpha at least once (at most "
+            f"{zero['max_alpha_turns']} times)."
         )
     else:
         curve = (
@@ -468,8 +507,8 @@ def reproduce(
     log(f"  done ({square_seconds:.1f} s)")
 
     ex3 = cases["example3"]
-    index, curve = _pick_zero_curve(ex3.report)
-    zero = _zero_curve_summary(ex3, index, curve)
+    index, curve, turns = _pick_zero_curve(ex3.report)
+    zero = _zero_curve_summary(ex3, index, curve, turns)
     notes = _example1_note(cases) + _example2_note(cases, square)
     notes += [_example3_note(ex3, zero), _paper.SEARCH_NOTE, _paper.PROBLEM2_NOTE]
     seconds = time.perf_counter() - started

@@ -392,7 +392,12 @@ def _draw_figures(report: dh.ReproduceReport, out: Path, plot) -> list[Path]:
         files.append(path)
     zero = report.zero_curve
     if zero["reached"]:
-        shape = f"α turns back {zero['alpha_turns']} times on the way to α = 1"
+        root = (
+            "the cheapest root"
+            if zero["solution"] == 0
+            else f"the root at t_f = {zero['solution_t_f']:.3f} s"
+        )
+        shape = f"to {root}; α turns back {zero['alpha_turns']} times on the way to α = 1"
     else:
         shape = f"no anchor reached a solution; the longest curve, ended by {zero['result']}"
     title = (

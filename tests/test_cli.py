@@ -11,6 +11,7 @@ import time
 from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import dockhomotopy as dh
@@ -517,6 +518,19 @@ def test_reproduce_results_json(reproduced):
     assert zero["alpha"][0] == pytest.approx(0.0, abs=1e-12)
     assert zero["alpha"][-1] == pytest.approx(1.0, abs=1e-10)
     assert len(zero["s"]) == zero["points"] == len(zero["alpha"])
+    # The count the figure and the note give is that of the curve drawn; the batch's counts
+    # cover every path, the drawn one included.
+    assert zero["alpha_turns"] == dh.alpha_turns(np.asarray(zero["alpha"]))
+    assert zero["curves"] == 8 and 0 <= zero["turning_curves"] <= 8
+    assert zero["max_alpha_turns"] >= zero["alpha_turns"]
+    assert (zero["turning_curves"] > 0) == (zero["max_alpha_turns"] > 0)
+    solution = cases["example3"]["report"]["solutions"][zero["solution"]]
+    assert zero["solution_t_f"] == pytest.approx(solution["t_f"], rel=1e-12)
+    note = next(n for n in payload["notes"] if n.startswith("Example 3"))
+    if zero["alpha_turns"] == 0:
+        assert "monotonically" in note and "could not follow" not in note
+    else:
+        assert f"alpha turns back {zero['alpha_turns']} times" in note
 
 
 @pytest.mark.slow
