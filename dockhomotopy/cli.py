@@ -397,7 +397,9 @@ def _draw_figures(report: dh.ReproduceReport, out: Path, plot) -> list[Path]:
             if zero["solution"] == 0
             else f"the root at t_f = {zero['solution_t_f']:.3f} s"
         )
-        shape = f"to {root}; α turns back {zero['alpha_turns']} times on the way to α = 1"
+        turns = zero["alpha_turns"]
+        way = f"α turns back {turns} times on the way to α = 1" if turns else "α monotone"
+        shape = f"to {root}; {way}"
     else:
         shape = f"no anchor reached a solution; the longest curve, ended by {zero['result']}"
     title = (
