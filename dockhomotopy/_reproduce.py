@@ -316,7 +316,7 @@ def _zero_curve_summary(case: ReproducedCase, index: int, curve, turns) -> dict:
         "solution_cost": None if solution is None else float(solutions[solution].cost),
         "points": count,
         "arclength": float(np.asarray(case.report.track.stats["arclength"])[index]),
-        "alpha_turns": alpha_turns(alpha),
+        "alpha_turns": int(turns[index]),
         # Every path's curve of the batch: how many turn back in alpha, and at most how often.
         "curves": int(turns.size),
         "turning_curves": int(np.count_nonzero(turns)),
