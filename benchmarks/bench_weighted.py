@@ -14,8 +14,17 @@ Writes `results/weighted.json` (`weighted_before.json` with `--before`, `_vector
 `--once` skips the warm-up call (the time then includes compiling) and `--workers K` tracks
 in K worker processes (with `--no-pin`): for the large batches of the verified fraction.
 
+`--steps` splits the per-path cost into its three factors: Jacobians per path, integration
+steps per Jacobian, and seconds per integration step of one Jacobian. After the measured
+call, the same call again records every curve's accepted points (not timed), and the tracked
+map's flow is integrated at each of them, counting its adaptive steps (the variational
+equations take the flow's own steps, so this is the Jacobian's step count too). The mean
+over a path's points, weighted by the path's Jacobians, is `integration_steps`; then
+`us_per_step` = s_per_path / (jacobians_per_path × integration_steps). With both kinds,
+the kind 2 / kind 1 ratio is printed as the product of the three ratios.
+
     python benchmarks/bench_weighted.py [--anchors 16] [--before] [--tracking-tol X]
-        [--lanes auto] [--kinds 1,2] [--once] [--workers K] [--quick] [--no-pin]
+        [--lanes auto] [--kinds 1,2] [--once] [--workers K] [--steps] [--quick] [--no-pin]
 
 `--quick` (the test suite's) is `--anchors 4 --kinds 1`.
 """
@@ -48,7 +57,7 @@ def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str, opts) -
     t0 = time.perf_counter()
     r = dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(0), **options)
     seconds = time.perf_counter() - t0
-    return {
+    row = {
         "kind": kind,
         "anchors": anchors,
         "tracking_tol": None if before else problem.shooting.tracking_tol,
@@ -64,6 +73,37 @@ def _row(dh, jax, np, kind: int, anchors: int, before: bool, lanes: str, opts) -
         "best_t_f": None if r.best is None else r.best.t_f,
         "best_cost": None if r.best is None else r.best.cost,
     }
+    if opts.steps:
+        record = dict(options, options={"record": 8192})
+        recorded = dh.solve(problem, args, num_anchors=anchors, key=jax.random.PRNGKey(0), **record)
+        steps = _integration_steps(jax, np, problem, args, recorded)
+        jac = np.asarray(recorded.track.stats["num_jac"], dtype=float)
+        row["integration_steps"] = float(np.sum(steps * jac) / np.sum(jac))
+        row["us_per_step"] = 1e6 * seconds / np.sum(jac * steps)
+    return row
+
+
+def _integration_steps(jax, np, problem, args, report):
+    # Per path: the mean number of adaptive steps the tracked map's flow takes at the
+    # curve's recorded points (the unknowns w are the columns after alpha).
+    import diffrax
+
+    tracked = problem.for_tracking()
+    shooting, equations = tracked.shooting, tracked.euler_lagrange
+    c0 = tracked.initial_configuration(args)
+    n, last = tracked.num_coordinates, tracked.num_unknowns - 1
+
+    @jax.jit
+    @jax.vmap
+    def count(w):
+        save = diffrax.SaveAt(t1=True)
+        return shooting._solve(equations, c0, w[:n], w[last], args, save)[2]
+
+    curve = report.track.curve
+    ys, counts = np.asarray(curve.y), np.asarray(curve.count)
+    return np.array(
+        [np.mean(np.asarray(count(ys[i, : counts[i], 1:]))) for i in range(len(counts))]
+    )
 
 
 def main(argv=None) -> int:
@@ -88,6 +128,10 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--workers", type=int, default=0,
         help="worker processes of the measured calls (0: this process; use with --no-pin)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--steps", action="store_true",
+        help="also count the integration steps per Jacobian (a second, recording call)",
     )  # fmt: skip
     parser.add_argument("--quick", action="store_true", help="--anchors 4 --kinds 1")
     _common.add_output_options(parser, pin=True)
@@ -118,11 +162,19 @@ def main(argv=None) -> int:
     name = "weighted_before" if opts.before else "weighted"
     name += "" if opts.lanes == "auto" else f"_{opts.lanes}"
     name += "" if opts.tracking_tol is None else f"_tol{opts.tracking_tol:g}"
+    name += "_steps" if opts.steps else ""
     path = _common.write_json(name, {"pinned": pinned, "rows": rows, "kind2_over_kind1": ratio})
     print(_common.table(rows, ["kind", "anchors", "s_per_path", "jacobians_per_path",
                                "verified_answers", "best_cost"]))  # fmt: skip
     if ratio is not None:
         print(f"kind 2 / kind 1 per path: {ratio:.0f}x")
+        if opts.steps:
+            a, b = rows
+            factors = [
+                b[k] / a[k] for k in ("jacobians_per_path", "integration_steps", "us_per_step")
+            ]
+            print("  = Jacobians per path {:.2f}x * integration steps per Jacobian {:.2f}x * "
+                  "time per step {:.2f}x".format(*factors))  # fmt: skip
     print(f"wrote {path}")
     return 0
 

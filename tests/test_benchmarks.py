@@ -223,3 +223,28 @@ def test_bench_reliability_tracks_a_section_in_parts_and_keeps_only_counts(monke
     # Nothing per path is kept: every value of the row is a number, a string or a dict of
     # counts.
     assert all(isinstance(v, (int, float, str, dict)) for v in row.values())
+
+
+def test_bench_weighted_counts_integration_steps_per_recorded_point():
+    # `--steps`: the mean adaptive step count of the tracked map's flow over each path's
+    # recorded points (the columns after alpha), the points past `count` left out.
+    from types import SimpleNamespace
+
+    from benchmarks import bench_weighted
+
+    problem, args = dh.weighted_example(kind=1)
+    short = np.r_[0.5, 0.5 * np.ones(problem.num_unknowns - 2), 0.2, 0.5]  # alpha, w
+    far = short.copy()
+    far[1 : 1 + problem.num_coordinates] = 15.0
+    far[-1] = 3.0  # t_f: an extremal that travels much farther
+    far[-2] = 1e-3  # a multiplier, which would be t_f if alpha were read as an unknown
+    junk = np.full_like(short, np.nan)  # past `count`: must not be integrated
+    curve = SimpleNamespace(
+        y=np.stack([[short, short, junk], [far, junk, junk]]), count=np.array([2, 1])
+    )
+    steps = bench_weighted._integration_steps(
+        jax, np, problem, args, SimpleNamespace(track=SimpleNamespace(curve=curve))
+    )
+    assert steps.shape == (2,) and np.all(np.isfinite(steps))
+    assert steps[0] >= 1 and steps[0] == np.round(steps[0])  # one point, twice
+    assert steps[1] > 3 * steps[0]
