@@ -15,7 +15,7 @@ Writes `results/weighted.json` (`weighted_before.json` with `--before`, `_vector
 in K worker processes (with `--no-pin`): for the large batches of the verified fraction.
 
 `--steps` splits the per-path cost into its three factors: Jacobians per path, integration
-steps per Jacobian, and seconds per integration step of one Jacobian. After the measured
+steps per Jacobian, and the time of one integration step of one Jacobian. After the measured
 call, the same call again records every curve's accepted points (not timed), and the tracked
 map's flow is integrated at each of them, counting its adaptive steps (the variational
 equations take the flow's own steps, so this is the Jacobian's step count too). The mean
