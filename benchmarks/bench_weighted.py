@@ -99,11 +99,14 @@ def _integration_steps(jax, np, problem, args, report):
         save = diffrax.SaveAt(t1=True)
         return shooting._solve(equations, c0, w[:n], w[last], args, save)[2]
 
+    # Every path's recorded points in one batch (one compile, whatever the curves' lengths),
+    # then each path's mean.
     curve = report.track.curve
     ys, counts = np.asarray(curve.y), np.asarray(curve.count)
-    return np.array(
-        [np.mean(np.asarray(count(ys[i, : counts[i], 1:]))) for i in range(len(counts))]
-    )
+    recorded = np.arange(ys.shape[1]) < counts[:, None]
+    steps = np.asarray(count(ys[recorded][:, 1:]), dtype=float)
+    path = np.repeat(np.arange(counts.size), counts)
+    return np.bincount(path, weights=steps, minlength=counts.size) / counts
 
 
 def main(argv=None) -> int:
