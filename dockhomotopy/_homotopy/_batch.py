@@ -613,9 +613,14 @@ def track_batch(
 
         shares = None
         if pool is not None and common is not None:
-            shares = _in_workers(pool, common, solver, pinned, anchors, args, width, chunk, tell)
+            # A map whose trace every process makes alike is verified in the workers, each
+            # its own share, as threads do; any other map here, by this call's trace.
+            check = solver.residual_tol if fresh and now.shared else None
+            shares = _in_workers(
+                pool, common, solver, pinned, anchors, args, width, chunk, tell, check, verify
+            )
         if shares is not None:
-            return verify(shares, anchors)
+            return shares if fresh and now.shared else verify(shares, anchors)
         if slots == [None]:
             return verify(
                 run_tiers(solver, pinned, anchors, args, width, chunk, report=tell), anchors
@@ -638,13 +643,13 @@ def track_batch(
     return parts[0] if len(parts) == 1 else _concatenate(parts)
 
 
-def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, report):
+def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, report, check, verify):
     # One share per worker, the threads' shares (`_shares`); a share whose worker failed
-    # is tracked here, with a one-line warning. None: the pool is busy with another
-    # thread's batch.
+    # is tracked here, with a one-line warning (and verified here, by `verify`, where the
+    # workers verify theirs: `check`). None: the pool is busy with another thread's batch.
     host_anchors = np.asarray(anchors)
     shares = [host_anchors[share] for share in _shares(anchors.shape[0], pool.count)]
-    outcomes = pool.track(common, shares, width, chunk, report)
+    outcomes = pool.track(common, shares, width, chunk, report, check)
     if outcomes is None:  # another thread's batch is in the workers: this one stays here
         return None
     for i, outcome in enumerate(outcomes):
@@ -656,6 +661,8 @@ def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, rep
             )
             share = jax.device_put(shares[i])
             outcomes[i] = run_tiers(solver, homotopy, share, args, width, chunk)
+            if check is not None:
+                outcomes[i] = verify(outcomes[i], share)
     return _join(outcomes)
 
 

@@ -107,6 +107,11 @@ class Pinned(AbstractHomotopy):
         return getattr(self.homotopy, name)
 
 
+def unpinned(homotopy: AbstractHomotopy) -> AbstractHomotopy:
+    """The map inside a `Pinned` one (any other map as it is)."""
+    return homotopy.homotopy if isinstance(homotopy, Pinned) else homotopy
+
+
 def _aval(x):
     aval = jax.typeof(x)
     return jax.ShapeDtypeStruct(aval.shape, aval.dtype, weak_type=aval.weak_type)
@@ -171,6 +176,8 @@ def fresh(homotopy: AbstractHomotopy, n: int, args: Any) -> FreshMap:
     if traced is None:
         traced = FreshMap(homotopy, n, args)
         traced.dynamic = None  # the cached trace keeps no call's arrays
+        traced.shared = True
+        traced.uses_lapack()  # found now, so that every call's copy has it
         with _TRACES_LOCK:
             _TRACES[key] = traced
             if len(_TRACES) > _MAX_TRACES:
@@ -188,9 +195,16 @@ class FreshMap:
     - `args`: the map's arguments (their values may be traced; only shapes are used).
 
     Raises `ValueError`/`TypeError` if F(w) does not return an (n,) float64 array.
+
+    `shared` is True for a trace that `fresh` reuses (a map of this package's and the JAX
+    libraries' code alone): any process that imports the package traces that map the same
+    way, so a worker process may verify with its own trace (`_workers`).
     """
 
+    shared = False
+
     def __init__(self, homotopy: AbstractHomotopy, n: int, args: Any):
+        self._lapack = None
         self.dynamic, static = eqx.partition((homotopy, args), eqx.is_array)
 
         def target(w, a, dynamic):
@@ -215,8 +229,11 @@ class FreshMap:
     def uses_lapack(self) -> bool:
         """Whether the map's trace holds a primitive that a CPU runs as a LAPACK or BLAS
         kernel (LU, QR, Cholesky, eigen- and singular values, triangular solves), its
-        nested jaxprs (loops, conditionals, the primal of a custom derivative) included."""
-        return bool(_primitives(self.closed.jaxpr, set()) & _LAPACK)
+        nested jaxprs (loops, conditionals, the primal of a custom derivative) included.
+        Found once per trace (a reused trace keeps the answer)."""
+        if self._lapack is None:
+            self._lapack = bool(_primitives(self.closed.jaxpr, set()) & _LAPACK)
+        return self._lapack
 
     def pin(self, homotopy: AbstractHomotopy) -> AbstractHomotopy:
         """`homotopy`, keyed for compilation by this trace's fingerprint."""

@@ -12,8 +12,12 @@ package, takes the caller's JAX settings (x64 and the compile cache) and program
 answers requests read from its stdin with pickles written to its stdout:
 
 - the first request is the caller's settings; each one after it is `(common, anchors,
-  width, chunk)`, with `common` the pickled `(solver, homotopy, args)` (`payload`) and the
-  anchors as NumPy;
+  width, chunk, check)`, with `common` the pickled `(solver, homotopy, args)` (`payload`;
+  a worker keeps the last one it unpickled, and reuses it while the bytes are the same),
+  the anchors as NumPy, and `check` None or the residual tolerance with which the worker
+  verifies its share itself (`_fresh.FreshMap.verify`, with its own trace of the map: the
+  caller asks that only of a map whose trace any process makes the same way,
+  `FreshMap.shared`);
 - the answers are `("ready", pid)` once, then for each request `("progress", finished)`
   between compiled calls and `("done", result)` (the `TrackResult`, as NumPy) or
   `("error", line)`.
@@ -47,7 +51,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from . import _stored
+from . import _fresh, _stored
 from ._options import count_from_env
 
 # The JAX settings a worker copies from its caller before its first computation.
@@ -123,23 +127,31 @@ def _serve() -> None:
 
     _stored.use_directory(programs)
     _send(out, ("ready", os.getpid()))
+    last = (None, None)  # the last `common` unpickled, and what it unpickled to
     while True:
         try:
             request = pickle.load(inp)
         except EOFError:
             return
-        common, anchors, width, chunk = request
+        common, anchors, width, chunk, check = request
         try:
-            solver, homotopy, args = pickle.loads(common)
+            if common != last[0]:
+                last = (None, None)
+                last = (common, pickle.loads(common))
+            solver, homotopy, args = last[1]
+            share = jax.device_put(anchors)
             result = _batch.run_tiers(
                 solver,
                 homotopy,
-                jax.device_put(anchors),
+                share,
                 args,
                 width,
                 chunk,
                 report=lambda finished: _send(out, ("progress", finished)),
             )
+            if check is not None:
+                traced = _fresh.fresh(_fresh.unpinned(homotopy), anchors.shape[1], args)
+                result = traced.verify(result, share, check)
             _send(out, ("done", jax.tree_util.tree_map(np.asarray, result)))
         except Exception as e:  # reported to the caller, which tracks the share itself
             _send(out, ("error", f"{type(e).__name__}: {e}".splitlines()[0]))
@@ -235,24 +247,27 @@ class WorkerPool:
         width: int,
         chunk: int,
         report: Callable[[int], None] | None = None,
+        check: float | None = None,
     ) -> list | None:
         """Each share (`Float[ndarray, "M_i n"]`) tracked by its own worker; returns their
         `TrackResult`s as NumPy, in order, or None while another thread's batch holds the
-        pool. A share whose worker fails is `WorkerFailed` in the list, for the caller to
-        track; Ctrl-C (or any exception here) kills the workers and propagates."""
+        pool. With `check` (a residual tolerance), each worker verifies its share with its
+        own trace of the map, as `FreshMap.verify` does. A share whose worker fails is
+        `WorkerFailed` in the list, for the caller to track; Ctrl-C (or any exception here)
+        kills the workers and propagates."""
         if not self.busy.acquire(blocking=False):
             return None
         try:
-            return self._track(common, shares, width, chunk, report)
+            return self._track(common, shares, width, chunk, report, check)
         finally:
             self.busy.release()
 
-    def _track(self, common, shares, width, chunk, report):
+    def _track(self, common, shares, width, chunk, report, check):
         workers = self.workers[: len(shares)]
         outcomes: list = [None] * len(shares)
         finished = [0] * len(shares)
         for i, (worker, share) in enumerate(zip(workers, shares)):
-            if not worker.request((common, np.asarray(share), width, chunk)):
+            if not worker.request((common, np.asarray(share), width, chunk, check)):
                 outcomes[i] = WorkerFailed("the worker has gone")
         try:
             while any(o is None for o in outcomes):

@@ -10,6 +10,8 @@ import pytest
 
 import dockhomotopy as dh
 from dockhomotopy._homotopy import _batch, _workers
+from dockhomotopy._homotopy._fresh import FreshMap
+from dockhomotopy._homotopy._fresh import fresh as fresh_map
 
 # One group: the tests share the process's pool of two workers and their compiled programs.
 pytestmark = pytest.mark.xdist_group("workers")
@@ -30,6 +32,12 @@ def _fresh_policy(monkeypatch):
     # The suite runs with DOCKHOMOTOPY_WORKERS=0 (conftest); these tests choose their own.
     monkeypatch.delenv(_workers.WORKERS_ENV, raising=False)
     monkeypatch.setitem(_workers._state, "tracked", 0.0)
+
+
+def _residual_of_example1(w, args):
+    # A map of the user's code, importable by name (this module): workers can be sent it.
+    problem, _ = dh.example1()
+    return problem.residual(w, args)
 
 
 def assert_same(a, b):
@@ -63,6 +71,30 @@ def test_workers_give_every_anchor_its_answer_on_one_thread_bitwise(example1):
     a = dh.solve(problem, args, anchors=anchors, workers=2, threads=None, classify=False)
     b = dh.solve(problem, args, anchors=anchors, workers=0, threads=1, classify=False)
     assert a.to_json() == b.to_json() and _workers._state["pool"].served >= 1
+
+
+def test_workers_verify_a_package_map_themselves_and_the_caller_a_user_map(example1, monkeypatch):
+    # A DockingProblem's residual traces alike in every process: each worker verifies its
+    # own share, and the caller checks nothing. A map of the user's code is checked by the
+    # caller's trace of it, as without workers.
+    problem, args, anchors, here = example1
+    checked = []
+    verify = FreshMap.verify
+
+    def counted(self, result, anchors, residual_tol):
+        checked.append(self.shared)
+        return verify(self, result, anchors, residual_tol)
+
+    monkeypatch.setattr(FreshMap, "verify", counted)
+    out = dh.track_batch(problem.residual, anchors, args, workers=2)
+    assert checked == [] and _workers._state["pool"].served >= 1
+    assert_same(out, here)
+    served = _workers._state["pool"].served
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no worker fails on it
+        out = dh.track_batch(_residual_of_example1, anchors, args, workers=2)
+    assert checked == [False] and _workers._state["pool"].served == served + 1
+    assert_same(out.value, here.value)
 
 
 def test_workers_track_with_lapack_calls_that_threads_may_not(example1):
@@ -102,11 +134,24 @@ def test_a_share_whose_worker_died_is_tracked_here(example1):
     pool = _workers.pool(2, wait=True)
     pool.workers[1].process.kill()
     pool.workers[1].process.wait()
-    hom, anchors_ = _batch.prepare(problem.residual, anchors, args, dh.NormalFlow(), None, 2, "")
-    common = _workers.payload(dh.NormalFlow(), hom, args)
+    solver = dh.NormalFlow()
+    hom, anchors_ = _batch.prepare(problem.residual, anchors, args, solver, None, 2, "")
+    now = fresh_map(hom, anchors_.shape[1], args)
+    common = _workers.payload(solver, now.pin(hom), args)
+    checked = []
+
+    def verify(result, share):
+        checked.append(share.shape[0])
+        return now.verify(result, share, solver.residual_tol)
+
+    # The live worker verifies its share; the dead one's is tracked and verified here.
     with pytest.warns(RuntimeWarning, match="a worker failed .*its share is tracked here"):
-        out = _batch._in_workers(pool, common, dh.NormalFlow(), hom, anchors_, args, 64, 8, None)
-    np.testing.assert_array_equal(np.asarray(out.value), np.asarray(here.value))
+        out = _batch._in_workers(
+            pool, common, solver, now.pin(hom), anchors_, args, 64, 8, None,
+            solver.residual_tol, verify,
+        )  # fmt: skip
+    assert checked == [64]
+    assert_same(out, here)
     # The next call starts the pool afresh, and its workers track.
     again = dh.track_batch(problem.residual, anchors, args, workers=2)
     assert _workers._state["pool"] is not pool and _workers._state["pool"].served == 1
