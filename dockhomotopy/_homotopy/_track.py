@@ -126,7 +126,8 @@ def _check_key(homotopy, n, args):
 
 
 def check_map(homotopy: AbstractHomotopy, a: Array, args: Any):
-    """The map must send an (n,) float64 `w` to an (n,) float64 residual."""
+    """The map must send an (n,) float64 `w` to an (n,) float64 residual (n: the last axis
+    of `a`, an anchor or a batch of them)."""
     n = a.shape[-1]
     key = _check_key(homotopy, n, args)
     if key is not None and key in _CHECKED:
@@ -167,7 +168,7 @@ def prepare(fn, anchors, args, solver, homotopy, ndim: int, name: str):
     """
     hom = as_homotopy(fn, homotopy)
     anchors = as_anchors(anchors, ndim, name)
-    check_map(hom, anchors if ndim == 1 else anchors[0], args)
+    check_map(hom, anchors, args)  # reads n from the last axis: no slice to dispatch
     return hom, anchors
 
 
