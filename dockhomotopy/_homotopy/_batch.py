@@ -517,7 +517,11 @@ def track_batch(
         (calls that compiled nothing), one worker per core starts in the background
         (where 1 GiB per worker is available: each holds its own JAX and programs), and
         each call after they have started uses them. A map that cannot be pickled (a
-        lambda, a closure) is tracked in this process. Not used under `jit` or `grad`.
+        lambda, a closure) is tracked in this process. A map made only of this package's
+        and the JAX libraries' code (a `DockingProblem`'s residual) is verified in the
+        workers, each its own share, by the trace that every process makes of it alike;
+        any other map is verified here, by this call's trace. Not used under `jit` or
+        `grad`.
     - `max_lanes`: the most anchors tracked at once; a larger batch is tracked in
         consecutive parts of this size, with the same result lane for lane, so that its
         memory stays bounded (most of a lane's memory is the end game's Jacobians).
