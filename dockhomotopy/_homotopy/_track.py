@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -17,6 +18,12 @@ from ._iterate import PER_CALL_OPTIONS, AbstractTracker, run_alone
 from ._maps import AbstractHomotopy, FixedPointHomotopy
 from ._normal_flow import NormalFlow
 from ._results import RESULTS, TrackResult
+
+
+@functools.cache
+def _default_solver() -> NormalFlow:
+    # `NormalFlow()`, built and checked once (an immutable module; about 0.4 ms a call).
+    return NormalFlow()
 
 
 def as_solver(solver: AbstractTracker | None, options: dict | AbstractTracker | None = None):
@@ -50,7 +57,7 @@ def as_solver(solver: AbstractTracker | None, options: dict | AbstractTracker | 
             f"{type(options)}"
         )
     if solver is None:
-        solver = NormalFlow()
+        solver = _default_solver()
     if not isinstance(solver, AbstractTracker):
         raise TypeError(
             f"`solver` must be an AbstractTracker such as NormalFlow(...), got {type(solver)}"
