@@ -95,6 +95,17 @@ def test_workers_verify_a_package_map_themselves_and_the_caller_a_user_map(examp
         out = dh.track_batch(_residual_of_example1, anchors, args, workers=2)
     assert checked == [False] and _workers._state["pool"].served == served + 1
     assert_same(out.value, here.value)
+    # The workers do apply the check they are sent: with a tolerance no residual meets (< 0),
+    # every path they track is `stale_map`; with none, `successful`.
+    solver = dh.NormalFlow()
+    hom, anchors_ = _batch.prepare(problem.residual, anchors, args, solver, None, 2, "")
+    now = fresh_map(hom, anchors_.shape[1], args)
+    common = _workers.payload(solver, now.pin(hom), args)
+    shares = [np.asarray(anchors_[:64]), np.asarray(anchors_[64:])]
+    pool = _workers._state["pool"]
+    for check, code in ((-1.0, "stale_map"), (None, "successful")):
+        for outcome in pool.track(common, shares, 64, 8, None, check):
+            assert set(outcome.result_names()) == {code}
 
 
 def test_workers_track_with_lapack_calls_that_threads_may_not(example1):
