@@ -616,15 +616,15 @@ def track_batch(
             return now.verify(result, anchors, solver.residual_tol) if fresh else result
 
         shares = None
+        # A map whose trace every process makes alike is verified in the workers, each its
+        # own share, as threads do; any other map here, by this call's trace.
+        check = solver.residual_tol if fresh and now.shared else None
         if pool is not None and common is not None:
-            # A map whose trace every process makes alike is verified in the workers, each
-            # its own share, as threads do; any other map here, by this call's trace.
-            check = solver.residual_tol if fresh and now.shared else None
             shares = _in_workers(
                 pool, common, solver, pinned, anchors, args, width, chunk, tell, check, verify
             )
         if shares is not None:
-            return shares if fresh and now.shared else verify(shares, anchors)
+            return shares if check is not None else verify(shares, anchors)
         if slots == [None]:
             return verify(
                 run_tiers(solver, pinned, anchors, args, width, chunk, report=tell), anchors

@@ -135,8 +135,7 @@ def _serve() -> None:
             return
         common, anchors, width, chunk, check = request
         try:
-            if common != last[0]:
-                last = (None, None)
+            if common != last[0]:  # (a failed unpickle keeps the last, other bytes)
                 last = (common, pickle.loads(common))
             solver, homotopy, args = last[1]
             share = jax.device_put(anchors)

@@ -40,6 +40,16 @@ def _residual_of_example1(w, args):
     return problem.residual(w, args)
 
 
+def _request(problem, anchors, args):
+    # What `track_batch` prepares for its workers: the solver, the map's fresh trace, the
+    # pinned map, the anchors as float64 and the pickled `(solver, map, args)`.
+    solver = dh.NormalFlow()
+    hom, anchors = _batch.prepare(problem.residual, anchors, args, solver, None, 2, "")
+    now = fresh_map(hom, anchors.shape[1], args)
+    pinned = now.pin(hom)
+    return solver, now, pinned, anchors, _workers.payload(solver, pinned, args)
+
+
 def assert_same(a, b):
     leaves_a, tree_a = jax.tree_util.tree_flatten(a)
     leaves_b, tree_b = jax.tree_util.tree_flatten(b)
@@ -97,10 +107,7 @@ def test_workers_verify_a_package_map_themselves_and_the_caller_a_user_map(examp
     assert_same(out.value, here.value)
     # The workers do apply the check they are sent: with a tolerance no residual meets (< 0),
     # every path they track is `stale_map`; with none, `successful`.
-    solver = dh.NormalFlow()
-    hom, anchors_ = _batch.prepare(problem.residual, anchors, args, solver, None, 2, "")
-    now = fresh_map(hom, anchors_.shape[1], args)
-    common = _workers.payload(solver, now.pin(hom), args)
+    _, _, _, anchors_, common = _request(problem, anchors, args)
     shares = [np.asarray(anchors_[:64]), np.asarray(anchors_[64:])]
     pool = _workers._state["pool"]
     for check, code in ((-1.0, "stale_map"), (None, "successful")):
@@ -145,10 +152,7 @@ def test_a_share_whose_worker_died_is_tracked_here(example1):
     pool = _workers.pool(2, wait=True)
     pool.workers[1].process.kill()
     pool.workers[1].process.wait()
-    solver = dh.NormalFlow()
-    hom, anchors_ = _batch.prepare(problem.residual, anchors, args, solver, None, 2, "")
-    now = fresh_map(hom, anchors_.shape[1], args)
-    common = _workers.payload(solver, now.pin(hom), args)
+    solver, now, hom, anchors_, common = _request(problem, anchors, args)
     checked = []
 
     def verify(result, share):
@@ -158,7 +162,7 @@ def test_a_share_whose_worker_died_is_tracked_here(example1):
     # The live worker verifies its share; the dead one's is tracked and verified here.
     with pytest.warns(RuntimeWarning, match="a worker failed .*its share is tracked here"):
         out = _batch._in_workers(
-            pool, common, solver, now.pin(hom), anchors_, args, 64, 8, None,
+            pool, common, solver, hom, anchors_, args, 64, 8, None,
             solver.residual_tol, verify,
         )  # fmt: skip
     assert checked == [64]
