@@ -24,6 +24,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ._interpolation import CurvePoint, hermite, select
+from ._lanes import any_lane
 from ._linalg import AbstractLinearSolver
 from ._maps import AbstractHomotopy
 
@@ -145,11 +146,10 @@ def land_on_one(
     def chords_go_on(i, z):
         return (i < chord_iters) & (jnp.abs(z[0] - 1) > atol)
 
-    def body(c):
+    def chord(c, jac, r):
+        # A chord correction at y = z: a normal-flow Newton step back onto the curve; the
+        # chord's second one replaces the bracket's end on its side of alpha = 1.
         lo, hi = c.lo, c.hi
-        y = jnp.where(c.phase == _CHORD, c.z, jnp.concatenate([one, c.w]))
-        r, jac = homotopy.value_and_jacobian(y, a, args)
-        # A chord correction: a normal-flow Newton step back onto the curve.
         nt = linear_solver.newton_and_tangent(jac, r, c.t)
         z, t, j = c.z - nt.step, nt.tangent, c.j + 1
         chord_done = (c.phase == _CHORD) & (j == _CHORD_CORRECTIONS)
@@ -161,27 +161,44 @@ def land_on_one(
         chords = c.chords + chord_done
         more = chords_go_on(chords, z)
         z_next, t_next = _alpha_one_with_tangent(lo, hi)
+        restart = chord_done & more
+        z, t = jnp.where(restart, z_next, z), jnp.where(restart, t_next, t)
+        return lo, hi, z, t, jnp.where(chord_done, 0, j), chords, chord_done, more, z_next[1:]
+
+    def no_chord(c, jac, r):
+        # What `chord` gives a lane that is not in a chord: nothing it reads changes.
+        del jac, r
+        false = jnp.zeros((), bool)
+        return c.lo, c.hi, c.z, c.t, c.j, c.chords, false, false, c.w
+
+    def body(c):
+        in_chord, in_newton = c.phase == _CHORD, c.phase == _NEWTON
+        y = jnp.where(in_chord, c.z, jnp.concatenate([one, c.w]))
+        r, jac = homotopy.value_and_jacobian(y, a, args)
+        # The chord's solve and bisections run only where a lane (of all those under
+        # `vmap`) is in a chord: on a first try without chords, none is.
+        lo, hi, z, t, j, chords, chord_done, more, w_chord = jax.lax.cond(
+            any_lane(in_chord), chord, no_chord, c, jac, r
+        )
         # A Newton step on F(w) = rho(1, w), alpha held at exactly 1.
         w_new, finite, converged = _newton(linear_solver, jac[:, 1:], r, c.w, rtol, atol)
         k = c.k + 1
         newton_over = ~finite | converged | (k >= max_iters)
-        in_chord, in_newton = c.phase == _CHORD, c.phase == _NEWTON
         phase = jnp.where(
             in_chord,
             jnp.where(chord_done, jnp.where(more, _CHORD, after_chords), _CHORD),
             jnp.where(in_newton & ~newton_over, _NEWTON, _DONE),
         )
-        restart = chord_done & more
         return _EndGame(
             phase=phase.astype(jnp.int32),
             chords=chords,
-            j=jnp.where(chord_done, 0, j),
+            j=j,
             lo=lo,
             hi=hi,
-            z=jnp.where(restart, z_next, z),
-            t=jnp.where(restart, t_next, t),
+            z=z,
+            t=t,
             w=jnp.where(
-                in_chord, jnp.where(chord_done & ~more, z_next[1:], c.w),
+                in_chord, jnp.where(chord_done & ~more, w_chord, c.w),
                 jnp.where(in_newton & finite, w_new, c.w),
             ),
             k=jnp.where(in_newton, k, c.k),

@@ -39,6 +39,27 @@ def on_lanes(fn, *xs):
     return jax.tree_util.tree_map(lambda x: x[:num], out)
 
 
+@jax.custom_batching.custom_vmap
+def any_lane(flag):
+    """`flag` (a bool scalar) outside `vmap`; under `vmap`, whether any lane's `flag` is
+    True, as one value shared by every lane.
+
+    As the predicate of a `lax.cond` under `vmap`, it keeps the cond a branch taken at run
+    time (a per-lane predicate makes it a select of both branches, each computed every
+    time): a branch that no lane needs is skipped. Every lane then gets the branch that
+    some lane needed, so that branch must leave each lane that does not need it with the
+    same result as the other branch would.
+    """
+    return flag
+
+
+@any_lane.def_vmap
+def _any_lane_vmap(axis_size, in_batched, flag):
+    del axis_size
+    (batched,) = in_batched
+    return (jnp.any(flag) if batched else flag), False
+
+
 # The lanes of a whole batch (its start, its end game, its results) are computed this many
 # at a time, whatever the batch's size: XLA's CPU backend also compiles a large lane count
 # to other code than a small one (on Example 1, starting 1024 paths at once rounded

@@ -2,10 +2,12 @@
 (alone, in batches of other sizes, in another order, in pools of other widths)."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import dockhomotopy as dh
+from dockhomotopy._homotopy._lanes import any_lane
 from tests.helpers import brown
 
 # Two Example 1 anchors whose curves turn back through alpha = 0 within 4 steps (`lost`
@@ -78,3 +80,42 @@ def test_a_batch_of_1024_is_its_parts_of_256_bitwise():
     for key in ("num_jac", "num_steps", "arclength"):
         joined = np.concatenate([np.asarray(p.stats[key]) for p in parts])
         np.testing.assert_array_equal(joined, np.asarray(whole.stats[key]), err_msg=key)
+
+
+def test_a_landing_does_not_depend_on_the_phases_of_the_other_lanes():
+    # With 2 Newton iterations some paths land on the first try and the others need the
+    # second (chords, then Newton). The end game lands 64 lanes at a time, so with 72
+    # paths the second block holds the first block's second tries (in their chords) next
+    # to the last eight first tries (in Newton's steps): there the chord's work runs for
+    # every lane (`any_lane`), where a path alone skips it. Each landing is bitwise that of
+    # the path alone.
+    anchors = jax.random.uniform(jax.random.PRNGKey(3), (72, 5), minval=-1, maxval=1)
+    solver = dh.NormalFlow(endgame_iters=2)
+    batch = dh.track_batch(brown, anchors, solver=solver)
+    landing = np.asarray(batch.stats["num_jac"]) - np.asarray(batch.state.num_jac)
+    assert np.count_nonzero(landing[64:] == 2) > 0  # first tries in the second block
+    assert np.count_nonzero(landing[:64] > 2) > 0  # and second tries
+    assert list(batch.result_names()) == ["successful"] * 72
+    for i in range(72):
+        alone = dh.track(brown, anchors[i], solver=solver)
+        np.testing.assert_array_equal(np.asarray(alone.value), np.asarray(batch.value[i]))
+        assert int(alone.stats["num_jac"]) == int(batch.stats["num_jac"][i])
+        assert float(alone.residual) == float(batch.residual[i])
+
+
+def test_any_lane_keeps_a_cond_under_vmap():
+    # Alone, the flag itself; under (nested) vmap, whether any lane's flag is set, so that
+    # lax.cond stays a branch taken at run time instead of a select of both branches.
+    def fn(x, limit):
+        needs = x > limit
+        return jax.lax.cond(any_lane(needs), lambda y: jnp.where(needs, 2 * y, y), lambda y: y, x)
+
+    x = jnp.array([1.0, 2.0, 3.0])
+    assert bool(any_lane(jnp.array(True))) and not bool(any_lane(jnp.array(False)))
+    np.testing.assert_array_equal(jax.vmap(fn, (0, None))(x, 2.5), [1.0, 2.0, 6.0])
+    np.testing.assert_array_equal(jax.vmap(fn, (0, None))(x, 5.0), x)
+    nested = jax.jit(jax.vmap(jax.vmap(fn, (0, None)), (0, None)))(jnp.stack([x, x + 3]), 2.5)
+    np.testing.assert_array_equal(nested, [[1.0, 2.0, 6.0], [8.0, 10.0, 12.0]])
+    jaxpr = jax.make_jaxpr(jax.vmap(fn, (0, None)))(x, 2.5)
+    primitives = [e.primitive.name for e in jaxpr.jaxpr.eqns]
+    assert "cond" in primitives and "reduce_or" in primitives
