@@ -31,10 +31,13 @@ thread per core, `auto_threads`), and `dockhomotopy-workers` (Examples 1 and 3, 
 (`workers=`). `--no-pin` runs
 everything in one process, as before.
 Examples 1 and 3 run in `--repeats` (3; 1 with `--quick`) rounds, each running every method
-once, and each time is the method's best round, scipy's multistarts included (CasADi runs in
-the first round only; on the weighted problem dockhomotopy's time is the best of `--repeats` warm
-calls and scipy runs once: both are slow). A slow minute of a shared machine then slows one
-round of every method rather than every run of one, and does not decide a ratio.
+once (each dockhomotopy row `WARM_CALLS` warm calls, its best kept), and each time is the
+method's best round, scipy's multistarts included (CasADi runs in the first round only; on the
+weighted problem dockhomotopy's time is the best of `--repeats` warm calls and scipy runs
+once: both are slow). The pinned child and this process take turns: each round runs in the
+child, then here, so that a one-core row and an all-cores row are measured seconds apart, not
+a whole run apart. A slow minute of a shared machine then slows one round of every method
+rather than every run of one, and does not decide a ratio.
 `--only` takes problem names and/or method names (dockhomotopy, dockhomotopy-threads,
 dockhomotopy-workers, scipy-hybr, scipy-lm, optimistix-newton, optimistix-lm,
 casadi-ipopt). Writes results/compare.json (results/compare_quick.json with --quick) and
@@ -44,6 +47,7 @@ prints Markdown tables.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import pickle
 import subprocess
@@ -99,6 +103,10 @@ METHODS = (
     "casadi-ipopt",
     "dockhomotopy-1-device-unpinned",
 )
+# Warm calls of each dockhomotopy row per round (its best is kept): they take a tenth of a
+# second, scipy's multistart two seconds.
+WARM_CALLS = 3
+
 # The issue's floors: dockhomotopy's verified solutions per second over scipy hybr's.
 TARGETS = {"example1": 15.0, "weighted": 20.0}
 
@@ -142,14 +150,14 @@ def run_example1(
 ) -> list:
     problem, args, a, anchors = inputs("example1", num)
     plan = [
-        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
+        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=WARM_CALLS)),
         (
             "dockhomotopy-cores",
             lambda: dockhomotopy_track(
                 problem,
                 args,
                 anchors,
-                repeats=1,
+                repeats=WARM_CALLS,
                 devices=jax.devices(),
                 label=f"dockhomotopy-cores ({len(jax.devices())} devices)",
             ),
@@ -160,7 +168,7 @@ def run_example1(
                 problem,
                 args,
                 anchors,
-                repeats=1,
+                repeats=WARM_CALLS,
                 devices=jax.devices()[:1],
                 threads=len(jax.devices()),
                 label=f"dockhomotopy-threads ({len(jax.devices())} threads, 1 device)",
@@ -170,7 +178,7 @@ def run_example1(
         (
             "dockhomotopy-1-device-unpinned",
             lambda: dockhomotopy_track(
-                problem, args, anchors, repeats=1, label="dockhomotopy-1-device-unpinned"
+                problem, args, anchors, repeats=WARM_CALLS, label="dockhomotopy-1-device-unpinned"
             ),
         ),
         (
@@ -215,6 +223,11 @@ def run_example1(
 
 
 def run_weighted(num: int, num_scipy: int, only, repeats: int, notes: list[str], side="both"):
+    with _TURNS.turn():  # one turn: no all-cores row
+        return _weighted(num, num_scipy, only, repeats, notes, side)
+
+
+def _weighted(num, num_scipy, only, repeats, notes, side):
     problem, args, a, anchors = inputs("weighted", num)
     outcomes = []
     if _selected(only, "weighted", "dockhomotopy", side):
@@ -241,7 +254,7 @@ def _workers_row(problem, args, anchors):
         problem,
         args,
         anchors,
-        repeats=1,
+        repeats=WARM_CALLS,
         devices=jax.devices()[:1],
         threads=None,
         workers=count,
@@ -254,7 +267,7 @@ def run_example3(
 ) -> list:
     problem, args, a, anchors = inputs("example3", num)
     plan = [
-        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=1)),
+        ("dockhomotopy", lambda: dockhomotopy_track(problem, args, anchors, repeats=WARM_CALLS)),
         ("dockhomotopy-workers", _workers_row(problem, args, anchors)),
         ("scipy-hybr", lambda: scipy_root(problem2_residual, a, anchors, "hybr")),
         (
@@ -275,15 +288,16 @@ def _in_rounds(problem_name, plan, num, repeats, once=()) -> list:
     # `once` (slow) run in the first round only.
     best: dict = {}
     for r in range(repeats):
-        for name, go in plan:
-            if r and name in once:
-                continue
-            _log(f"{problem_name}: {name} from {num} starts (round {r + 1}/{repeats}) ...")
-            out = go()
-            if name not in best:
-                best[name] = out
-            elif out.run_s < best[name].run_s:
-                best[name].run_s = out.run_s
+        with _TURNS.turn():
+            for name, go in plan:
+                if r and name in once:
+                    continue
+                _log(f"{problem_name}: {name} from {num} starts (round {r + 1}/{repeats}) ...")
+                out = go()
+                if name not in best:
+                    best[name] = out
+                elif out.run_s < best[name].run_s:
+                    best[name].run_s = out.run_s
     return list(best.values())
 
 
@@ -305,12 +319,58 @@ def run_problems(problems, num, num_scipy, only, repeats, notes, side, quick=Fal
     return runs
 
 
-def _one_core_child(argv, out: Path) -> tuple[dict, list[str]]:
-    # This script again, pinned to one CPU before JAX starts, running the one-core methods.
+class _Turns:
+    """Takes turns between the pinned child (the one-core methods) and the parent (the
+    all-cores methods): each round of a problem runs in the child, then in the parent, so
+    that the two sides of a ratio are measured minutes apart at most, not a whole run
+    apart. Both sides go through the same turns (`run_problems` with the same problems and
+    repeats); alone (`--no-pin`) a turn is a no-op."""
+
+    def __init__(self, read=None, write=None, child: bool = False):
+        self.read, self.write, self.child = read, write, child
+
+    @contextlib.contextmanager
+    def turn(self):
+        if self.read is None:  # one process
+            yield
+        elif self.child:  # wait for the parent's word, run, and say so
+            if self.read.readline().strip() != "go":
+                raise RuntimeError("bench_compare: the parent stopped taking turns")
+            yield
+            self.write.write("done\n")
+            self.write.flush()
+        else:  # the child's round first, then the parent's
+            self.write.write("go\n")
+            self.write.flush()
+            if self.read.readline().strip() != "done":
+                raise RuntimeError("bench_compare: the pinned one-core run ended early")
+            yield
+
+
+_TURNS = _Turns()
+
+
+def _start_child(argv, out: Path):
+    # This script again, pinned to one CPU before JAX starts, running the one-core methods
+    # in turns with this process (two pipes of its own: IPOPT writes to stdout).
+    child_reads, parent_writes = os.pipe()
+    parent_reads, child_writes = os.pipe()
     cmd = [sys.executable, str(Path(__file__).resolve()), *argv, "--child-out", str(out)]
-    done = subprocess.run(cmd, stdout=sys.stderr)
-    if done.returncode != 0:
+    child = subprocess.Popen(
+        [*cmd, "--child-turns", f"{child_reads},{child_writes}"],
+        stdout=sys.stderr,
+        pass_fds=(child_reads, child_writes),
+    )
+    os.close(child_reads)
+    os.close(child_writes)
+    return child, _Turns(os.fdopen(parent_reads, "r"), os.fdopen(parent_writes, "w")), cmd
+
+
+def _end_child(child, turns: _Turns, cmd, out: Path) -> tuple[dict, list[str]]:
+    turns.write.close()
+    if child.wait() != 0:
         raise RuntimeError(f"the pinned one-core run failed: {' '.join(cmd)}")
+    turns.read.close()
     with open(out, "rb") as f:
         return pickle.load(f)
 
@@ -414,6 +474,7 @@ def _parser() -> argparse.ArgumentParser:
         help="run the one-core methods in this process, unpinned (see above)",
     )
     parser.add_argument("--child-out", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--child-turns", default=None, help=argparse.SUPPRESS)
     return parser
 
 
@@ -439,16 +500,31 @@ def main(argv=None):
     notes: list[str] = []
     t0 = time.perf_counter()
     problems = [p for p in PROBLEMS if p in (only & set(PROBLEMS) or set(PROBLEMS))]
+    global _TURNS
     if opts.child_out:
+        read, write = (int(fd) for fd in opts.child_turns.split(","))
+        _TURNS = _Turns(os.fdopen(read, "r"), os.fdopen(write, "w"), child=True)
         runs = run_problems(problems, num, num_scipy, only, repeats, notes, "one-core", opts.quick)
         with open(opts.child_out, "wb") as f:
             pickle.dump((runs, notes), f)
         return None
     if pin:
         with tempfile.TemporaryDirectory() as tmp:
-            runs, notes = _one_core_child(argv, Path(tmp) / "one_core.pkl")
-        _log(f"one-core methods ran pinned to one CPU ({time.perf_counter() - t0:.0f} s)")
-        more = run_problems(problems, num, num_scipy, only, repeats, notes, "all-cores", opts.quick)
+            out = Path(tmp) / "one_core.pkl"
+            child, _TURNS, cmd = _start_child(argv, out)
+            mine: list[str] = []
+            try:
+                more = run_problems(
+                    problems, num, num_scipy, only, repeats, mine, "all-cores", opts.quick
+                )
+                runs, notes = _end_child(child, _TURNS, cmd, out)
+            finally:
+                _TURNS = _Turns()
+                if child.poll() is None:  # this side failed: the child waits for a turn
+                    child.kill()
+                    child.wait()
+            notes.extend(mine)
+        _log(f"one-core methods ran pinned to one CPU, in turns ({time.perf_counter() - t0:.0f} s)")
         for name, outcomes in more.items():
             runs.setdefault(name, []).extend(outcomes)
     else:
