@@ -166,7 +166,8 @@ def land_on_one(
         return lo, hi, z, t, jnp.where(chord_done, 0, j), chords, chord_done, more, z_next[1:]
 
     def no_chord(c, jac, r):
-        # What `chord` gives a lane that is not in a chord: nothing it reads changes.
+        # Where no lane is in a chord: the chord's state as it was. (`chord` also moves the
+        # z, t and j of a lane past its chords, which that lane never reads again.)
         del jac, r
         false = jnp.zeros((), bool)
         return c.lo, c.hi, c.z, c.t, c.j, c.chords, false, false, c.w
