@@ -322,9 +322,9 @@ def run_problems(problems, num, num_scipy, only, repeats, notes, side, quick=Fal
 class _Turns:
     """Takes turns between the pinned child (the one-core methods) and the parent (the
     all-cores methods): each round of a problem runs in the child, then in the parent, so
-    that the two sides of a ratio are measured minutes apart at most, not a whole run
-    apart. Both sides go through the same turns (`run_problems` with the same problems and
-    repeats); alone (`--no-pin`) a turn is a no-op."""
+    that the two sides of a ratio are measured seconds apart, not a whole run apart. Both
+    sides go through the same turns (`run_problems` with the same problems and repeats);
+    alone (`--no-pin`) a turn is a no-op."""
 
     def __init__(self, read=None, write=None, child: bool = False):
         self.read, self.write, self.child = read, write, child
