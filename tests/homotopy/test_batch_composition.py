@@ -37,11 +37,14 @@ def _same_lanes(batch, order, reference):
     )
 
 
-def _same_alone(fn, anchor, args, reference, i):
-    alone = dh.track(fn, anchor, args)
+def _same_alone(fn, anchor, args, reference, i, solver=None):
+    # Lane i of `reference` is the path from `anchor` tracked alone: code, root (bitwise),
+    # Jacobian count; returns the lone path.
+    alone = dh.track(fn, anchor, args, solver=solver)
     assert alone.result_names().item() == reference.result_names()[i]
     np.testing.assert_array_equal(np.asarray(alone.value), np.asarray(reference.value[i]))
     assert int(alone.stats["num_jac"]) == int(reference.stats["num_jac"][i])
+    return alone
 
 
 # Every batch below has at most 8 anchors, so all share one set of compiled programs.
@@ -97,9 +100,7 @@ def test_a_landing_does_not_depend_on_the_phases_of_the_other_lanes():
     assert np.count_nonzero(landing[:64] > 2) > 0  # and second tries
     assert list(batch.result_names()) == ["successful"] * 72
     for i in range(72):
-        alone = dh.track(brown, anchors[i], solver=solver)
-        np.testing.assert_array_equal(np.asarray(alone.value), np.asarray(batch.value[i]))
-        assert int(alone.stats["num_jac"]) == int(batch.stats["num_jac"][i])
+        alone = _same_alone(brown, anchors[i], None, batch, i, solver=solver)
         assert float(alone.residual) == float(batch.residual[i])
 
 
