@@ -267,7 +267,10 @@ def run_tiers(
     while True:
         narrower = padded(width // _TIER_RATIO)
         narrower = narrower if _NARROWEST <= narrower < width else 0
-        pool, more = new_pool(width), True
+        # Host arrays for the host's inputs: they travel with the call, not as eager
+        # conversions one dispatch each.
+        slots = np.arange(width, dtype=jax.dtypes.canonicalize_dtype(np.int64))
+        pool, more = (slots, np.asarray(width, slots.dtype)), True
         while more:
             started = time.perf_counter()
             states, pool, more, ended = _advance_tier(
@@ -276,13 +279,13 @@ def run_tiers(
                 anchors,
                 args,
                 states,
-                jnp.asarray(queue),
-                jnp.asarray(count, jnp.int32),
+                queue,
+                np.asarray(count, np.int32),
                 width,
                 chunk,
                 narrower,
                 pool,
-                jnp.asarray(rounds, jnp.int32),
+                np.asarray(rounds, np.int32),
             )
             more = bool(more)
             if stop is not None and stop.is_set():

@@ -249,6 +249,8 @@ class FreshMap:
         fun = jex.core.jaxpr_as_fun(self.closed)
 
         def check(result, anchors, dynamic, residual_tol):
+            dynamic = stop_gradient_arrays(dynamic)
+
             def norm(w, a):
                 f = fun(*jax.tree_util.tree_leaves((w, a, dynamic)))[0]
                 norm = jnp.linalg.norm(f)
@@ -279,12 +281,11 @@ class FreshMap:
             return check
         if len(_CHECKERS) >= _MAX_CHECKERS:
             _CHECKERS.popitem(last=False)
-        _CHECKERS[self.fingerprint] = eqx.filter_jit(check)
+        _CHECKERS[self.fingerprint] = _stored.stored_jit(check, keep=False)
         return _CHECKERS[self.fingerprint]
 
     def verify(self, result: TrackResult, anchors, residual_tol: float) -> TrackResult:
         """`result` with its `residual` evaluated by this trace, `successful` only where
         that residual is within `residual_tol` (else the code `stale_map`), and NaN
         derivatives of `value` wherever the path did not succeed."""
-        dynamic = stop_gradient_arrays(self.dynamic)
-        return self._checker()(result, anchors, dynamic, residual_tol)
+        return self._checker()(result, anchors, self.dynamic, residual_tol)

@@ -224,10 +224,11 @@ def _example(tree):
 
 
 class _Program:
-    # One stored program: the deserialized export, called under `jax.jit`, and the output's
-    # structure.
-    def __init__(self, exported, example):
-        self.call = jax.jit(exported.call)
+    # One compiled program, called with the flat arrays of its arguments: `call` is a
+    # `jax.jit` of a function of those arrays (a deserialized export's, or `_flat`'s), and
+    # `example` the output's structure (`_example`).
+    def __init__(self, call, example):
+        self.call = call
         self.leaves, self.treedef = jax.tree_util.tree_flatten(example)
 
     def __call__(self, leaves):
@@ -238,28 +239,52 @@ class _Program:
         )
 
 
+def _flat(fun, treedef, static, box):
+    # `fun` as a function of its arguments' arrays alone (`static`: the rest, from
+    # `eqx.partition`), returning its output's arrays; `box["example"]` gets the output's
+    # structure when it is traced.
+    def flat(*leaves):
+        a, k = eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
+        out = fun(*a, **k)
+        box["example"] = _example(out)
+        return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
+
+    return flat
+
+
+def _calls_back(jaxpr) -> bool:
+    # Whether a traced program (its jaxpr, nested ones included) calls back into Python.
+    todo, seen = [jaxpr], set()
+    while todo:
+        inner = todo.pop()
+        inner = getattr(inner, "jaxpr", inner)  # a ClosedJaxpr's Jaxpr
+        if id(inner) in seen:
+            continue
+        seen.add(id(inner))
+        for eqn in inner.eqns:
+            if "callback" in eqn.primitive.name:
+                return True
+            for value in eqn.params.values():
+                for item in value if isinstance(value, (tuple, list)) else (value,):
+                    if hasattr(getattr(item, "jaxpr", item), "eqns"):
+                        todo.append(item)
+    return False
+
+
 def _load(path: Path) -> _Program | None:
     # None for a missing entry, and for a damaged or foreign one (traced again, overwritten).
     try:
         with open(path, "rb") as f:
             blob, example = pickle.load(f)
-        return _Program(jax.export.deserialize(blob), example)
+        return _Program(jax.jit(jax.export.deserialize(blob).call), example)
     except Exception:
         return None
 
 
-def _export(fun, args, kwargs, leaves, treedef, static):
+def _export(fun, leaves, treedef, static):
     box = {}
-
-    def flat(*leaves):
-        dynamic = jax.tree_util.tree_unflatten(treedef, leaves)
-        a, k = eqx.combine(dynamic, static)
-        out = fun(*a, **k)
-        box["example"] = _example(out)
-        return [x for x in jax.tree_util.tree_leaves(out) if eqx.is_array(x)]
-
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
-    exported = jax.export.export(jax.jit(flat))(*avals)
+    exported = jax.export.export(jax.jit(_flat(fun, treedef, static, box)))(*avals)
     return exported, box["example"]
 
 
@@ -279,47 +304,53 @@ def _count_compile() -> None:
         _compiled[0] += 1
 
 
-def stored_jit(fun):
+def _settings() -> tuple:
+    # What a program depends on besides its arguments, as a call's lookup sees it.
+    return _directory[0], bool(jax.config.jax_enable_x64), os.environ.get("EQX_ON_ERROR", "")
+
+
+def stored_jit(fun, *, keep: bool = True):
     """`eqx.filter_jit(fun)`, whose traced programs are kept on disk while `use_directory`
-    names a directory (see the module docstring). Under a trace (inside `jit`, `grad` or
-    `vmap`) it is `eqx.filter_jit(fun)` alone.
+    names a directory (see the module docstring), and never with `keep=False`. Under a
+    trace (inside `jit`, `grad` or `vmap`) it is `eqx.filter_jit(fun)` alone.
+
+    Each program is compiled once per process and then called with its arguments' arrays
+    alone, through `jax.jit`'s dispatch. A call looks it up by the arguments' tree
+    structure, the arrays' shapes and dtypes, and the other leaves (with their types), as
+    `eqx.filter_jit` keys its traces, and by the store's directory, the x64 flag and
+    `EQX_ON_ERROR`: a warm call neither partitions its arguments as equinox does nor
+    computes the store's key. A program that calls back into Python (`eqx.error_if` where
+    `EQX_ON_ERROR` is not "nan", a debug print) is called through `eqx.filter_jit`, which
+    turns an error raised there into a readable one.
 
     Host threads that call one program for the first time at once (`track_batch`'s
     `threads`) trace and compile it once: the first compiles it (`lower().compile()`,
     which fills JAX's in-memory caches) while the others wait, and then all run it."""
     jitted = eqx.filter_jit(fun)
-    memo: OrderedDict[str, _Program] = OrderedDict()  # the newest `_MEMO` programs
-    ready: set = set()  # the programs compiled in this process, by key
+    memo: OrderedDict[str, _Program] = OrderedDict()  # the newest `_MEMO` stored programs
+    ready: set = set()  # the stored programs compiled in this process, by key
+    # By a call's lookup key, the newest `_MEMO`: (the `_Program` to call, or None for
+    # `eqx.filter_jit`; whether a call counts as `not_stored`).
+    known: OrderedDict = OrderedDict()
     locks: dict = {}
 
     def lock_for(key) -> threading.Lock:
         with _lock:
             return locks.setdefault(key, threading.Lock())
 
-    def once(key, compile_) -> None:
-        if key in ready:
-            return
-        with lock_for(key):
-            if key not in ready:
-                compile_()
-                ready.add(key)
-                _count_compile()
-
-    def plain(args, kwargs, leaves, treedef, static):
-        # eqx.filter_jit's own key: the arrays' avals and the static rest, hashed.
-        try:
-            avals = tuple((x.shape, x.dtype, jax.typeof(x).weak_type) for x in leaves)
-            key = (
-                treedef,
-                avals,
-                jax.tree_util.tree_structure(static),
-                tuple(jax.tree_util.tree_leaves(static)),
-            )
-            hash(key)
-        except TypeError:
-            return jitted(*args, **kwargs)
-        once(key, lambda: jitted.lower(*args, **kwargs).compile())
-        return jitted(*args, **kwargs)
+    def plain(args, kwargs, leaves, treedef, static) -> _Program | None:
+        # The program traced and compiled here, not stored; None (`eqx.filter_jit`,
+        # compiled here) for one that calls back into Python.
+        box = {}
+        flat = jax.jit(_flat(fun, treedef, static, box))
+        traced = flat.trace(*leaves)
+        if _calls_back(traced.jaxpr):
+            jitted.lower(*args, **kwargs).compile()
+            _count_compile()
+            return None
+        traced.lower().compile()
+        _count_compile()
+        return _Program(flat, box["example"])
 
     def stored(path, args, kwargs, leaves, treedef, static) -> _Program | None:
         # The program at `path`, from disk, or traced and written there; None if
@@ -329,53 +360,81 @@ def stored_jit(fun):
             counted = "loaded"
         else:
             try:
-                exported, example = _export(fun, args, kwargs, leaves, treedef, static)
+                exported, example = _export(fun, leaves, treedef, static)
             except Exception:  # refused by jax.export (a host callback): plain jit
                 return None
             _save(path, exported, example)
-            program, counted = _Program(exported, example), "stored"
+            program = _Program(jax.jit(exported.call), example)
+            counted = "stored"
         with _lock:
             _counts[counted] += 1
         return program
 
-    @functools.wraps(fun)
-    def call(*args, **kwargs):
-        dynamic, static = eqx.partition((args, kwargs), eqx.is_array)
-        leaves, treedef = jax.tree_util.tree_flatten(dynamic)
-        if any(isinstance(x, jax.core.Tracer) for x in leaves):
-            return jitted(*args, **kwargs)  # under a trace: part of the caller's program
-        where = _directory[0]
-        if where is None:
-            return plain(args, kwargs, leaves, treedef, static)
+    def keyed(where, args, kwargs, leaves, treedef, static) -> _Program | None:
+        # The stored program of these arguments (compiled in this process once), or None
+        # where the key cannot spell them or jax.export refuses the program.
         try:
             key = _key(fun, args, kwargs)
         except _Unkeyable:
+            return None
+        with lock_for(key):  # one thread traces, writes and compiles; the others wait
+            program = memo.get(key)
+            if program is None:
+                program = stored(where / f"{key}.exported", args, kwargs, leaves, treedef, static)
+                if program is None:
+                    return None
+                memo[key] = program
+                if len(memo) > _MEMO:
+                    memo.popitem(last=False)
+            if key not in ready:
+                program.call.lower(*leaves).compile()
+                ready.add(key)
+                _count_compile()
+        return program
+
+    def first(lookup, args, kwargs):
+        # A call whose program this process has not looked up yet.
+        dynamic, static = eqx.partition((args, kwargs), eqx.is_array)
+        leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+        with lock_for(lookup):
+            entry = known.get(lookup)
+            if entry is None:
+                where, program = lookup[-1][0], None
+                if where is not None:
+                    program = keyed(where, args, kwargs, leaves, treedef, static)
+                not_stored = where is not None and program is None
+                if program is None:
+                    program = plain(args, kwargs, leaves, treedef, static)
+                entry = (program, not_stored)
+                with _lock:
+                    known[lookup] = entry
+                    if len(known) > _MEMO:
+                        known.popitem(last=False)
+        return entry
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        everything, structure = jax.tree_util.tree_flatten((args, kwargs))
+        arrays = [x for x in everything if eqx.is_array(x)]
+        if any(isinstance(x, jax.core.Tracer) for x in arrays):
+            return jitted(*args, **kwargs)  # under a trace: part of the caller's program
+        others = tuple(
+            None if eqx.is_array(x) else (type(x), x) for x in everything
+        )  # fmt: skip
+        avals = tuple((x.shape, x.dtype, getattr(x, "weak_type", False)) for x in arrays)
+        settings = _settings()
+        lookup = (structure, others, avals, settings if keep else (None, *settings[1:]))
+        try:
+            entry = known.get(lookup)
+        except TypeError:  # a leaf that cannot be hashed: equinox's own path
+            return jitted(*args, **kwargs)
+        if entry is None:
+            entry = first(lookup, args, kwargs)
+        program, not_stored = entry
+        if not_stored:
             with _lock:
                 _counts["not_stored"] += 1
-            return plain(args, kwargs, leaves, treedef, static)
-        program = memo.get(key)
-        if program is None or key not in ready:
-            with lock_for(key):  # one thread traces, writes and compiles; the others wait
-                program = memo.get(key)
-                if program is None:
-                    path = where / f"{key}.exported"
-                    program = stored(path, args, kwargs, leaves, treedef, static)
-                    if program is None:
-                        with _lock:
-                            _counts["not_stored"] += 1
-                        return plain(args, kwargs, leaves, treedef, static)
-                    memo[key] = program
-                    if len(memo) > _MEMO:
-                        memo.popitem(last=False)
-                if key not in ready:
-                    program.call.lower(*leaves).compile()
-                    ready.add(key)
-                    _count_compile()
-        else:
-            with _lock:
-                if key in memo:
-                    memo.move_to_end(key)
-        return program(leaves)
+        return jitted(*args, **kwargs) if program is None else program(arrays)
 
     call.jitted = jitted
     return call

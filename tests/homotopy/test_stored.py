@@ -1,6 +1,7 @@
 """Traced programs kept on disk (`_homotopy/_stored.py`): what goes into the key, what is
 never stored, and a damaged entry."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -113,3 +114,64 @@ def test_a_trace_of_the_packages_own_map_is_reused_with_this_calls_arrays():
     user = dh.FixedPointHomotopy(users_map)
     a, b = (_fresh.fresh(user, 3, jnp.zeros(3)) for _ in range(2))
     assert a.closed is not b.closed
+
+
+def scaled(x, scale):
+    return scale * x
+
+
+def test_a_warm_call_neither_partitions_nor_keys_again(store, monkeypatch):
+    calls = {"key": 0, "partition": 0}
+    key_, partition_ = _stored._key, _stored.eqx.partition
+
+    def counting_key(*a, **k):
+        calls["key"] += 1
+        return key_(*a, **k)
+
+    def counting_partition(*a, **k):
+        calls["partition"] += 1
+        return partition_(*a, **k)
+
+    monkeypatch.setattr(_stored, "_key", counting_key)
+    monkeypatch.setattr(_stored.eqx, "partition", counting_partition)
+    fun = _stored.stored_jit(double)
+    outs = [fun(jnp.arange(4.0) + i, scale=2.0) for i in range(3)]
+    assert calls == {"key": 1, "partition": 1}
+    assert all(np.array_equal(o["y"], 2 * (np.arange(4.0) + i)) for i, o in enumerate(outs))
+    assert all(o["n"] == 3 for o in outs)
+    fun(jnp.arange(5.0), scale=2.0)  # another shape: another program
+    fun(jnp.arange(5.0), scale=3.0)  # another static value: another program
+    assert calls == {"key": 3, "partition": 3}
+
+
+@pytest.mark.parametrize("directory", [None, "store"])
+def test_static_leaves_are_told_apart_by_their_type(directory, request):
+    if directory:
+        request.getfixturevalue("store")
+    fun = _stored.stored_jit(scaled)
+    x = jnp.arange(3)  # integers: 1 * x stays integer, 1.0 * x does not
+    assert fun(x, 1).dtype == x.dtype
+    assert jnp.issubdtype(fun(x, 1.0).dtype, jnp.floating)
+    assert fun(x, True).dtype == x.dtype  # True == 1, and hashes alike: a third program
+
+
+def positive(x):
+    return eqx.error_if(x, x < 0, "negative entries")
+
+
+@pytest.mark.parametrize("directory", [None, "store"])
+def test_a_program_that_calls_back_keeps_equinoxs_errors(directory, request, monkeypatch):
+    if directory:
+        request.getfixturevalue("store")
+    monkeypatch.setenv("EQX_ON_ERROR", "raise")
+    fun = _stored.stored_jit(positive)
+    assert np.array_equal(fun(jnp.arange(3.0)), np.arange(3.0))
+    for _ in range(2):  # the first call and a warm one
+        with pytest.raises(eqx.EquinoxRuntimeError, match="negative entries"):
+            fun(-jnp.arange(1.0, 4.0))
+
+
+def test_keep_false_never_writes(store):
+    fun = _stored.stored_jit(double, keep=False)
+    assert np.array_equal(fun(jnp.arange(2.0), scale=2.0)["y"], [0.0, 2.0])
+    assert list(store.iterdir()) == []
