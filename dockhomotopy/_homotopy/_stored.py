@@ -206,14 +206,49 @@ def _key(fun, args, kwargs) -> str:
     return hashlib.blake2b(repr(out).encode(), digest_size=20).hexdigest()
 
 
+def _lookup(tree) -> tuple[list, tuple]:
+    # `tree`'s array leaves, and a hashable stand-in for the rest: its structure, the
+    # arrays' shapes and dtypes, the other leaves with their types (floats by `repr`: -0.0
+    # and 0.0 are equal), and `_settings()`. It is what `eqx.filter_jit` keys its traces
+    # by, and it decides `_key`'s value as long as no closure's contents change in place
+    # (functions are compared as objects).
+    leaves, structure = jax.tree_util.tree_flatten(tree)
+    arrays = [x for x in leaves if eqx.is_array(x)]
+    others = tuple(
+        None if eqx.is_array(x) else (type(x), repr(x) if isinstance(x, float) else x)
+        for x in leaves
+    )
+    avals = tuple((x.shape, x.dtype, getattr(x, "weak_type", False)) for x in arrays)
+    return arrays, (structure, others, avals, _settings())
+
+
+_CODE_KEYS: OrderedDict = OrderedDict()  # `code_key`'s answers by `_lookup`, the newest 256
+
+
 def code_key(*parts) -> str | None:
     """The key of `parts` as `stored_jit` keys its arguments (arrays by their avals), or
     None where they hold code the key cannot see: user code outside a fingerprinted
-    homotopy, or a traced value."""
-    try:
-        return _key(code_key, parts, {})
-    except _Unkeyable:
+    homotopy, or a traced value. An answer is kept by `_lookup(parts)`, so that parts met
+    again are not spelled out again."""
+    arrays, lookup = _lookup(parts)
+    if any(isinstance(x, jax.core.Tracer) for x in arrays):
         return None
+    try:
+        return _CODE_KEYS[lookup]
+    except KeyError:
+        pass
+    except TypeError:  # a leaf that cannot be hashed
+        lookup = None
+    try:
+        key = _key(code_key, parts, {})
+    except _Unkeyable:
+        key = None
+    if lookup is not None:
+        with _lock:
+            _CODE_KEYS[lookup] = key
+            if len(_CODE_KEYS) > 256:
+                _CODE_KEYS.popitem(last=False)
+    return key
 
 
 def _example(tree):
@@ -315,11 +350,10 @@ def stored_jit(fun, *, keep: bool = True):
     trace (inside `jit`, `grad` or `vmap`) it is `eqx.filter_jit(fun)` alone.
 
     Each program is compiled once per process and then called with its arguments' arrays
-    alone, through `jax.jit`'s dispatch. A call looks it up by the arguments' tree
-    structure, the arrays' shapes and dtypes, and the other leaves (with their types), as
-    `eqx.filter_jit` keys its traces, and by the store's directory, the x64 flag and
-    `EQX_ON_ERROR`: a warm call neither partitions its arguments as equinox does nor
-    computes the store's key. A program that calls back into Python (`eqx.error_if` where
+    alone, through `jax.jit`'s dispatch. A call looks it up by `_lookup` of its arguments
+    (their tree structure, the arrays' shapes and dtypes, the other leaves with their
+    types, the store's directory, the x64 flag and `EQX_ON_ERROR`): a warm call neither
+    partitions its arguments as equinox does nor computes the store's key. A program that calls back into Python (`eqx.error_if` where
     `EQX_ON_ERROR` is not "nan", a debug print) is called through `eqx.filter_jit`, which
     turns an error raised there into a readable one.
 
@@ -414,16 +448,11 @@ def stored_jit(fun, *, keep: bool = True):
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
-        everything, structure = jax.tree_util.tree_flatten((args, kwargs))
-        arrays = [x for x in everything if eqx.is_array(x)]
+        arrays, lookup = _lookup((args, kwargs))
         if any(isinstance(x, jax.core.Tracer) for x in arrays):
             return jitted(*args, **kwargs)  # under a trace: part of the caller's program
-        others = tuple(
-            None if eqx.is_array(x) else (type(x), x) for x in everything
-        )  # fmt: skip
-        avals = tuple((x.shape, x.dtype, getattr(x, "weak_type", False)) for x in arrays)
-        settings = _settings()
-        lookup = (structure, others, avals, settings if keep else (None, *settings[1:]))
+        if not keep:  # as if no directory were named
+            lookup = (*lookup[:3], (None, *lookup[3][1:]))
         try:
             entry = known.get(lookup)
         except TypeError:  # a leaf that cannot be hashed: equinox's own path

@@ -175,3 +175,22 @@ def test_keep_false_never_writes(store):
     fun = _stored.stored_jit(double, keep=False)
     assert np.array_equal(fun(jnp.arange(2.0), scale=2.0)["y"], [0.0, 2.0])
     assert list(store.iterdir()) == []
+
+
+def test_code_key_is_kept_and_follows_what_it_spells():
+    problem, args = dh.example1(45.0)
+    homotopy = dh.FixedPointHomotopy(problem.residual)
+    first = _stored.code_key("fresh", 9, homotopy, args)
+    assert first is not None and _stored.code_key("fresh", 9, homotopy, args) == first
+    assert _stored.code_key("fresh", 9, homotopy, dh.example1_args(30.0)) == first  # values
+    assert _stored.code_key("fresh", 8, homotopy, args) != first
+    assert _stored.code_key("fresh", -0.0) != _stored.code_key("fresh", 0.0)
+    user = dh.FixedPointHomotopy(users_map)
+    assert _stored.code_key("fresh", 3, user, jnp.zeros(3)) is None
+    assert _stored.code_key("fresh", 3, user, jnp.zeros(3)) is None  # kept as None
+
+
+def test_static_floats_are_told_apart_by_their_repr():
+    fun = _stored.stored_jit(lambda x, c: jnp.copysign(jnp.ones_like(x), c))
+    assert float(fun(jnp.zeros(2), 0.0)[0]) == 1.0
+    assert float(fun(jnp.zeros(2), -0.0)[0]) == -1.0
