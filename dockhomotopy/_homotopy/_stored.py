@@ -353,9 +353,10 @@ def stored_jit(fun, *, keep: bool = True):
     alone, through `jax.jit`'s dispatch. A call looks it up by `_lookup` of its arguments
     (their tree structure, the arrays' shapes and dtypes, the other leaves with their
     types, the store's directory, the x64 flag and `EQX_ON_ERROR`): a warm call neither
-    partitions its arguments as equinox does nor computes the store's key. A program that calls back into Python (`eqx.error_if` where
-    `EQX_ON_ERROR` is not "nan", a debug print) is called through `eqx.filter_jit`, which
-    turns an error raised there into a readable one.
+    partitions its arguments as equinox does nor computes the store's key. A program that
+    calls back into Python (`eqx.error_if` where `EQX_ON_ERROR` is not "nan", a debug
+    print) is called through `eqx.filter_jit`, which turns an error raised there into a
+    readable one.
 
     Host threads that call one program for the first time at once (`track_batch`'s
     `threads`) trace and compile it once: the first compiles it (`lower().compile()`,
