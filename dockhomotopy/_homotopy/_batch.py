@@ -396,8 +396,11 @@ def _shares(num: int, count: int) -> list[slice]:
 
 
 def _join(parts, device=None):
-    # The shares' results, in order, joined on the host and put on `device` (None: the
-    # default one) in one call.
+    # The shares' results, in order, on `device`. None (the default device, the shares'
+    # own or NumPy): joined there by one program. Shares from several devices are joined
+    # on the host and put on `device` in one call.
+    if device is None:
+        return _concatenate(parts)
     joined = jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
     return jax.device_put(joined, device)
 
@@ -673,5 +676,8 @@ def _in_workers(pool, common, solver, homotopy, anchors, args, width, chunk, rep
     return _join(outcomes)
 
 
+@stored_jit
 def _concatenate(parts):
+    # Results of consecutive parts (a list), joined field by field in one program: one
+    # call, where a concatenation per field would dispatch one each (38 for a result).
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
