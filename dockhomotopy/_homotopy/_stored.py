@@ -57,7 +57,10 @@ import numpy as np
 _COVERED = ("dockhomotopy", "jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax")
 _BUILTIN = ("builtins", "math", "operator", "numpy", "jaxtyping", "typing", "functools")
 _FORMAT = 1  # of an entry on disk; a change starts the store afresh
-_MEMO = 64  # programs of one function kept in memory
+_MEMO = 64  # stored programs of one function kept in memory
+# Programs of one function that calls find by their lookup, the newest 1024: one dropped
+# is traced and compiled again when met again.
+_KNOWN = 1024
 
 _lock = threading.Lock()
 _directory: list[Path | None] = [None]
@@ -364,7 +367,7 @@ def stored_jit(fun, *, keep: bool = True):
     jitted = eqx.filter_jit(fun)
     memo: OrderedDict[str, _Program] = OrderedDict()  # the newest `_MEMO` stored programs
     ready: set = set()  # the stored programs compiled in this process, by key
-    # By a call's lookup key, the newest `_MEMO`: (the `_Program` to call, or None for
+    # By a call's lookup key, the newest `_KNOWN`: (the `_Program` to call, or None for
     # `eqx.filter_jit`; whether a call counts as `not_stored`).
     known: OrderedDict = OrderedDict()
     locks: dict = {}
@@ -443,7 +446,7 @@ def stored_jit(fun, *, keep: bool = True):
                 entry = (program, not_stored)
                 with _lock:
                     known[lookup] = entry
-                    if len(known) > _MEMO:
+                    if len(known) > _KNOWN:
                         known.popitem(last=False)
         return entry
 

@@ -194,3 +194,14 @@ def test_static_floats_are_told_apart_by_their_repr():
     fun = _stored.stored_jit(lambda x, c: jnp.copysign(jnp.ones_like(x), c))
     assert float(fun(jnp.zeros(2), 0.0)[0]) == 1.0
     assert float(fun(jnp.zeros(2), -0.0)[0]) == -1.0
+
+
+def test_a_program_dropped_from_the_lookup_is_compiled_again(monkeypatch):
+    monkeypatch.setattr(_stored, "_KNOWN", 1)
+    fun = _stored.stored_jit(double)
+    before = _stored.compiled()
+    for n in (4, 5, 4):  # the third call's program was dropped by the second's
+        assert np.array_equal(fun(jnp.arange(float(n)), scale=2.0)["y"], 2 * np.arange(n))
+    assert _stored.compiled() - before == 3
+    fun(jnp.arange(4.0), scale=2.0)  # kept now
+    assert _stored.compiled() - before == 3
