@@ -5,8 +5,10 @@ process, but not the tracing to a jaxpr and the lowering to StableHLO that come 
 for Example 1 about 1.8 s of a warm 4 s command (`benchmarks/README.md`, "Session 13").
 `stored_jit(fun)` is `eqx.filter_jit(fun)` that also keeps each program it traces as a
 serialized `jax.export.Exported`, in the directory `use_directory` names (the compile
-cache's `programs/` folder; none: plain `eqx.filter_jit`). A later process with the same key
-deserializes it (milliseconds), and JAX's compile cache then supplies the executable.
+cache's `programs/` folder; none: programs traced in this process only). A later process
+with the same key deserializes it (milliseconds), and JAX's compile cache then supplies the
+executable. Within a process, a program is compiled once and then called with its
+arguments' arrays alone (`stored_jit`).
 
 The key is a digest of everything the trace depends on:
 
@@ -20,16 +22,17 @@ The key is a digest of everything the trace depends on:
   and defaults (arrays there are constants of the program: by their bytes).
 
 A function or class from outside this package and the JAX libraries is code the key cannot
-see, so a program whose arguments hold one is not stored (plain `eqx.filter_jit`), with one
-exception: the user's map inside a `Pinned` homotopy, which carries the fingerprint of the
+see, so a program whose arguments hold one is not stored (traced in this process only), with
+one exception: the user's map inside a `Pinned` homotopy, which carries the fingerprint of the
 map's current trace (`_fresh.py`). A map whose Python changed traces differently, gets
 another fingerprint, and so another key. What a fingerprint cannot see (a custom derivative
 rule that changed while its function did not) can at worst steer a path: each answer is
 still checked against a fresh trace of the map, outside these programs.
 
-Anything unusual falls back to `eqx.filter_jit` and the run goes on: an argument the key
-cannot spell, a program `jax.export` refuses (one that calls back into Python), an entry that
-cannot be read or written. `counts()` says how often each happened in this process.
+Anything unusual is not stored and the run goes on: an argument the key cannot spell, a
+program `jax.export` refuses (one that calls back into Python: it runs through
+`eqx.filter_jit`), an entry that cannot be read or written. `counts()` says how often each
+happened in this process.
 """
 
 from __future__ import annotations
@@ -93,8 +96,8 @@ def compiled() -> int:
 
 def counts() -> dict[str, int]:
     """This process's programs so far: `loaded` from disk, `stored` (traced, then written),
-    and `not_stored` (calls left to plain `eqx.filter_jit`: see the module docstring). A
-    program met again in the same process is not counted again."""
+    and `not_stored` (calls, each counted, of programs the store could not keep: see the
+    module docstring). A program loaded or stored is counted when it is, not at each call."""
     return dict(_counts)
 
 

@@ -145,9 +145,11 @@ def test_a_warm_call_neither_partitions_nor_keys_again(store, monkeypatch):
 
 
 @pytest.mark.parametrize("directory", [None, "store"])
-def test_static_leaves_are_told_apart_by_their_type(directory, request):
+def test_static_leaves_are_told_apart_by_their_type(directory, request, monkeypatch):
     if directory:
         request.getfixturevalue("store")
+    else:  # no store (an earlier test's solve may have left one named)
+        monkeypatch.setattr(_stored, "_directory", [None])
     fun = _stored.stored_jit(scaled)
     x = jnp.arange(3)  # integers: 1 * x stays integer, 1.0 * x does not
     assert fun(x, 1).dtype == x.dtype
@@ -163,6 +165,8 @@ def positive(x):
 def test_a_program_that_calls_back_keeps_equinoxs_errors(directory, request, monkeypatch):
     if directory:
         request.getfixturevalue("store")
+    else:
+        monkeypatch.setattr(_stored, "_directory", [None])
     monkeypatch.setenv("EQX_ON_ERROR", "raise")
     fun = _stored.stored_jit(positive)
     assert np.array_equal(fun(jnp.arange(3.0)), np.arange(3.0))
@@ -196,12 +200,18 @@ def test_static_floats_are_told_apart_by_their_repr():
     assert float(fun(jnp.zeros(2), -0.0)[0]) == -1.0
 
 
-def test_a_program_dropped_from_the_lookup_is_compiled_again(monkeypatch):
+@pytest.mark.parametrize("directory", [None, "store"])
+def test_a_program_dropped_from_the_lookup_is_compiled_again(directory, request, monkeypatch):
+    if directory:
+        request.getfixturevalue("store")
+    else:
+        monkeypatch.setattr(_stored, "_directory", [None])
     monkeypatch.setattr(_stored, "_KNOWN", 1)
     fun = _stored.stored_jit(double)
     before = _stored.compiled()
     for n in (4, 5, 4):  # the third call's program was dropped by the second's
         assert np.array_equal(fun(jnp.arange(float(n)), scale=2.0)["y"], 2 * np.arange(n))
-    assert _stored.compiled() - before == 3
+    # Traced and compiled again; with a store, found again among its programs in memory.
+    assert _stored.compiled() - before == (2 if directory else 3)
     fun(jnp.arange(4.0), scale=2.0)  # kept now
-    assert _stored.compiled() - before == 3
+    assert _stored.compiled() - before == (2 if directory else 3)
