@@ -70,6 +70,16 @@ def store(tmp_path):
     _stored.use_directory(saved)
 
 
+@pytest.fixture(params=[None, "store"])
+def directory(request, monkeypatch):
+    # What a test runs with: no store (an earlier test's solve may have left one named), or
+    # a fresh one.
+    if request.param:
+        return request.getfixturevalue("store")
+    monkeypatch.setattr(_stored, "_directory", [None])
+    return None
+
+
 def double(x, *, scale):
     return {"y": scale * x, "n": 3}
 
@@ -144,12 +154,7 @@ def test_a_warm_call_neither_partitions_nor_keys_again(store, monkeypatch):
     assert calls == {"key": 3, "partition": 3}
 
 
-@pytest.mark.parametrize("directory", [None, "store"])
-def test_static_leaves_are_told_apart_by_their_type(directory, request, monkeypatch):
-    if directory:
-        request.getfixturevalue("store")
-    else:  # no store (an earlier test's solve may have left one named)
-        monkeypatch.setattr(_stored, "_directory", [None])
+def test_static_leaves_are_told_apart_by_their_type(directory):
     fun = _stored.stored_jit(scaled)
     x = jnp.arange(3)  # integers: 1 * x stays integer, 1.0 * x does not
     assert fun(x, 1).dtype == x.dtype
@@ -161,12 +166,7 @@ def positive(x):
     return eqx.error_if(x, x < 0, "negative entries")
 
 
-@pytest.mark.parametrize("directory", [None, "store"])
-def test_a_program_that_calls_back_keeps_equinoxs_errors(directory, request, monkeypatch):
-    if directory:
-        request.getfixturevalue("store")
-    else:
-        monkeypatch.setattr(_stored, "_directory", [None])
+def test_a_program_that_calls_back_keeps_equinoxs_errors(directory, monkeypatch):
     monkeypatch.setenv("EQX_ON_ERROR", "raise")
     fun = _stored.stored_jit(positive)
     assert np.array_equal(fun(jnp.arange(3.0)), np.arange(3.0))
@@ -200,12 +200,7 @@ def test_static_floats_are_told_apart_by_their_repr():
     assert float(fun(jnp.zeros(2), -0.0)[0]) == -1.0
 
 
-@pytest.mark.parametrize("directory", [None, "store"])
-def test_a_program_dropped_from_the_lookup_is_compiled_again(directory, request, monkeypatch):
-    if directory:
-        request.getfixturevalue("store")
-    else:
-        monkeypatch.setattr(_stored, "_directory", [None])
+def test_a_program_dropped_from_the_lookup_is_compiled_again(directory, monkeypatch):
     monkeypatch.setattr(_stored, "_KNOWN", 1)
     fun = _stored.stored_jit(double)
     before = _stored.compiled()
