@@ -151,9 +151,11 @@ def pool_lanes(solver, homotopy) -> str:
 
 
 def new_pool(width: int):
-    """`(slots, next)` of a pool of `width` slots before its first round."""
-    slots = jnp.arange(width)
-    return slots, jnp.asarray(width, slots.dtype)
+    """`(slots, next)` of a pool of `width` slots before its first round, as NumPy arrays:
+    from the host they travel with the call that takes them (no eager conversion, one
+    dispatch each); under a trace they are constants."""
+    slots = np.arange(width, dtype=jax.dtypes.canonicalize_dtype(np.int64))
+    return slots, np.asarray(width, slots.dtype)
 
 
 def _land(solver, hom, anchors, args, states):
@@ -267,10 +269,7 @@ def run_tiers(
     while True:
         narrower = padded(width // _TIER_RATIO)
         narrower = narrower if _NARROWEST <= narrower < width else 0
-        # Host arrays for the host's inputs: they travel with the call, not as eager
-        # conversions one dispatch each.
-        slots = np.arange(width, dtype=jax.dtypes.canonicalize_dtype(np.int64))
-        pool, more = (slots, np.asarray(width, slots.dtype)), True
+        pool, more = new_pool(width), True  # host inputs, as the queue and counts below
         while more:
             started = time.perf_counter()
             states, pool, more, ended = _advance_tier(

@@ -13,8 +13,7 @@ answers requests read from its stdin with pickles written to its stdout:
 
 - the first request is the caller's settings; each one after it is `(common, anchors,
   width, chunk, check)`, with `common` the pickled `(solver, homotopy, args)` (`payload`;
-  a worker keeps the last one it unpickled, and its trace for verifying, and reuses them
-  while the bytes are the same),
+  a worker keeps the last one it unpickled, and reuses it while the bytes are the same),
   the anchors as NumPy, and `check` None or the residual tolerance with which the worker
   verifies its share itself (`_fresh.FreshMap.verify`, with its own trace of the map: the
   caller asks that only of a map whose trace any process makes the same way,
@@ -128,8 +127,7 @@ def _serve() -> None:
 
     _stored.use_directory(programs)
     _send(out, ("ready", os.getpid()))
-    # The last `common` unpickled, what it unpickled to, and its traces for verifying (by n).
-    last: tuple = (None, None, {})
+    last = (None, None)  # the last `common` unpickled, and what it unpickled to
     while True:
         try:
             request = pickle.load(inp)
@@ -138,7 +136,7 @@ def _serve() -> None:
         common, anchors, width, chunk, check = request
         try:
             if common != last[0]:  # (a failed unpickle keeps the last, other bytes)
-                last = (common, pickle.loads(common), {})
+                last = (common, pickle.loads(common))
             solver, homotopy, args = last[1]
             share = jax.device_put(anchors)
             result = _batch.run_tiers(
@@ -151,10 +149,9 @@ def _serve() -> None:
                 report=lambda finished: _send(out, ("progress", finished)),
             )
             if check is not None:
-                n, traces = anchors.shape[1], last[2]
-                if n not in traces:  # the map's key is walked once, not at every request
-                    traces[n] = _fresh.fresh(_fresh.unpinned(homotopy), n, args)
-                result = traces[n].verify(result, share, check)
+                # `fresh` keeps the trace (its key by `_stored.code_key`, kept too).
+                traced = _fresh.fresh(_fresh.unpinned(homotopy), anchors.shape[1], args)
+                result = traced.verify(result, share, check)
             _send(out, ("done", jax.tree_util.tree_map(np.asarray, result)))
         except Exception as e:  # reported to the caller, which tracks the share itself
             _send(out, ("error", f"{type(e).__name__}: {e}".splitlines()[0]))
