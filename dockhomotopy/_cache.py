@@ -37,7 +37,9 @@ tracker has run; that check is not stored (it compiles in milliseconds) and the 
 Traced programs: the compile cache skips XLA's compile, not the tracing and lowering before
 it (about half of a warm command's time). So the same directory's `programs/` folder keeps
 the tracker's programs as traced (`_homotopy/_stored.py`, `jax.export`), on and off with the
-compile cache: a warm process loads them instead of tracing again.
+compile cache: a warm process loads them instead of tracing again, and on a machine of one
+CPU device it keeps them compiled too, so that the next process neither lowers them nor
+looks them up in JAX's cache.
 
 JAX's cache key includes the cache directory's path (through an XLA option JAX sets from
 it), so moving the cache starts it afresh. The cache is not pruned: delete the directory to

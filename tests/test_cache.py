@@ -110,17 +110,32 @@ def test_a_second_process_loads_every_program_from_the_cache(tmp_path):
     # the map a user's problem inside the package's homotopy (its fingerprint is in the
     # key). The verification of the answers is not: its argument is the user's problem
     # class itself, code the key cannot see (`_homotopy/_stored.py`).
+    # XLA compiled them in this process, so they were kept compiled too: one executable
+    # beside each trace (`.exported`).
     assert first["programs_directory"] == str(cache / "programs")
-    assert first["programs"] == {"loaded": 0, "stored": 3, "not_stored": 1}
-    assert len(traced) == 3
+    assert first["programs"] == {"loaded": 0, "stored": 3, "not_stored": 1, "executables": 0}
+    stems = sorted(p.split(".")[0] for p in traced if p.endswith(".exported"))
+    assert len(stems) == 3
+    assert sorted(p.split("-")[0] for p in traced if p.endswith(".executable")) == stems
     second = _child("solve", DOCKHOMOTOPY_CACHE_DIR=str(cache))
-    assert second["programs"] == {"loaded": 3, "stored": 0, "not_stored": 1}
-    assert second["requests"] == first["requests"]
+    assert second["programs"] == {"loaded": 3, "stored": 0, "not_stored": 1, "executables": 3}
+    # The three executables were loaded as they are: JAX's cache was not asked for them.
+    assert second["requests"] == first["requests"] - 3
     assert second["hits"] == second["requests"]  # nothing compiled again
     assert entries(cache) == written and entries(cache / "programs") == traced
     assert second["results"] == first["results"]
     assert first["results"]["max_steps_reached"] >= 1
     assert first["results"]["successful"] >= 1
+    # Without the executables, the traces are loaded and JAX's cache compiles them; what it
+    # supplies is not kept as an executable (it would load incomplete).
+    for name in traced:
+        if name.endswith(".executable"):
+            (cache / "programs" / name).unlink()
+    third = _child("solve", DOCKHOMOTOPY_CACHE_DIR=str(cache))
+    assert third["programs"] == {"loaded": 3, "stored": 0, "not_stored": 1, "executables": 0}
+    assert third["hits"] == third["requests"] == first["requests"]
+    assert entries(cache / "programs") == [f"{stem}.exported" for stem in stems]
+    assert third["results"] == first["results"]
 
 
 def test_turned_off_nothing_is_stored(tmp_path):

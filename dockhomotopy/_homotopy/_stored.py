@@ -10,6 +10,16 @@ with the same key deserializes it (milliseconds), and JAX's compile cache then s
 executable. Within a process, a program is compiled once and then called with its
 arguments' arrays alone (`stored_jit`).
 
+In a process of one CPU device, a program that XLA compiled here is also kept compiled
+(`jax.experimental.serialize_executable`), beside its trace, under a name that adds a digest
+of the machine (the CPU's model and instruction sets, XLA's version, `XLA_FLAGS`). A later
+process on the same machine loads that executable and calls it: no lowering, and no compile
+cache lookup, which hashes the lowered program (Example 1's command: 1.72 s -> 1.40 s,
+`benchmarks/README.md`, "Session 24"). Only an executable compiled here is kept: one that
+JAX's compile cache supplied loads, when serialized again, without some of its functions.
+Programs on several devices keep to the trace and JAX's cache (an executable is bound to
+its device).
+
 The key is a digest of everything the trace depends on:
 
 - the program (the function's module and qualified name), the text of every module of this
@@ -37,6 +47,7 @@ happened in this process.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import functools
@@ -55,6 +66,7 @@ from pathlib import Path
 import equinox as eqx
 import jax
 import numpy as np
+from jax.experimental import serialize_executable
 
 # The libraries whose code a key covers by their versions (and this package by its text).
 _COVERED = ("dockhomotopy", "jax", "jaxlib", "equinox", "lineax", "optimistix", "diffrax")
@@ -67,7 +79,7 @@ _KNOWN = 1024
 
 _lock = threading.Lock()
 _directory: list[Path | None] = [None]
-_counts = {"loaded": 0, "stored": 0, "not_stored": 0}
+_counts = {"loaded": 0, "stored": 0, "not_stored": 0, "executables": 0}
 _compiled = [0]
 
 
@@ -97,7 +109,9 @@ def compiled() -> int:
 def counts() -> dict[str, int]:
     """This process's programs so far: `loaded` from disk, `stored` (traced, then written),
     and `not_stored` (calls, each counted, of programs the store could not keep: see the
-    module docstring). A program loaded or stored is counted when it is, not at each call."""
+    module docstring); of those loaded, `executables` came as compiled code, neither
+    lowered nor compiled here. A program is counted when it is loaded or stored, not at
+    each call."""
     return dict(_counts)
 
 
@@ -115,6 +129,44 @@ def _environment() -> str:
             digest.update(f"{name}={importlib.metadata.version(name)}".encode())
         except importlib.metadata.PackageNotFoundError:
             digest.update(f"{name}=?".encode())
+    return digest.hexdigest()
+
+
+def _one_cpu() -> bool:
+    # Where a compiled executable may be kept and loaded: a process of one CPU device, on
+    # which every array of a call lies (a loaded executable is bound to its device).
+    return jax.default_backend() == "cpu" and jax.device_count() == 1 and _lapack_ready()
+
+
+@functools.cache
+def _lapack_ready() -> bool:
+    # JAX points its LAPACK kernels at scipy's when it first lowers a call of one (as it
+    # does for a deserialized export); an executable loaded without lowering would call
+    # them unset. False (no executables kept or loaded) where JAX's way of doing that
+    # has changed.
+    try:
+        from jax._src.lax import linalg
+
+        linalg.initialize_lapack()
+        return True
+    except Exception:
+        return False
+
+
+@functools.cache
+def _machine() -> str:
+    # What a compiled executable depends on beyond its program: the CPU it was compiled
+    # for (its model and instruction sets), XLA's version and its flags.
+    device = jax.devices()[0]
+    digest = hashlib.blake2b(platform.machine().encode(), digest_size=8)
+    digest.update(f"{device.client.platform_version}|{device.device_kind}".encode())
+    digest.update(os.environ.get("XLA_FLAGS", "").encode())
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = {line.split(":")[0].strip(): line for line in f if ":" in line}
+        digest.update(f"{lines.get('model name')}{lines.get('flags')}".encode())
+    except OSError:
+        digest.update(platform.processor().encode())
     return digest.hexdigest()
 
 
@@ -266,10 +318,10 @@ def _example(tree):
 
 class _Program:
     # One compiled program, called with the flat arrays of its arguments: `call` is a
-    # `jax.jit` of a function of those arrays (a deserialized export's, or `_flat`'s), and
-    # `example` the output's structure (`_example`).
+    # `jax.jit` of a function of those arrays (a deserialized export's, or `_flat`'s) or a
+    # loaded executable of one, and `example` the output's structure (`_example`).
     def __init__(self, call, example):
-        self.call = call
+        self.call, self.example = call, example
         self.leaves, self.treedef = jax.tree_util.tree_flatten(example)
 
     def __call__(self, leaves):
@@ -322,6 +374,26 @@ def _load(path: Path) -> _Program | None:
         return None
 
 
+def _executable_path(path: Path) -> Path:
+    return path.with_name(f"{path.stem}-{_machine()}.executable")
+
+
+def _load_executable(path: Path) -> _Program | None:
+    # The compiled program kept beside the traced one at `path`, or None: missing (another
+    # machine's has another name), or damaged (then removed; the traced one is loaded).
+    where = _executable_path(path)
+    try:
+        with open(where, "rb") as f:
+            payload, trees, example = pickle.load(f)
+        return _Program(serialize_executable.deserialize_and_load(payload, *trees), example)
+    except FileNotFoundError:
+        return None
+    except Exception:
+        with contextlib.suppress(OSError):
+            where.unlink()
+        return None
+
+
 def _export(fun, leaves, treedef, static):
     box = {}
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
@@ -330,14 +402,49 @@ def _export(fun, leaves, treedef, static):
 
 
 def _save(path: Path, exported, example) -> None:
+    _write(path, lambda: pickle.dumps((exported.serialize(), example)))
+
+
+def _save_executable(path: Path, compiled, example) -> None:
+    def blob():
+        payload, *trees = serialize_executable.serialize(compiled)
+        return pickle.dumps((payload, trees, example))
+
+    _write(_executable_path(path), blob)
+
+
+def _write(path: Path, blob) -> None:
     try:
-        blob = pickle.dumps((exported.serialize(), example))
+        data = blob()
         path.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path.parent, delete=False, prefix=".new-") as f:
-            f.write(blob)
+            f.write(data)
         os.replace(f.name, path)  # whole or not at all, for a process reading it now
     except Exception:
-        pass  # not kept: the next process traces it again
+        pass  # not kept: the next process traces or compiles it again
+
+
+_local = threading.local()  # `hit`: whether this thread's compile came from JAX's cache
+
+
+def _listen(event: str, **kwargs) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _local.hit = True
+
+
+@functools.cache
+def _listening() -> None:
+    jax.monitoring.register_event_listener(_listen)
+
+
+def _compile(lowered):
+    # The compiled program, and whether XLA compiled it here: an executable that JAX's
+    # compile cache supplied cannot be serialized again whole (its functions are missing
+    # when such a copy is loaded), so only one compiled here is kept.
+    _listening()
+    _local.hit = False
+    compiled = lowered.compile()
+    return compiled, not _local.hit
 
 
 def _count_compile() -> None:
@@ -351,9 +458,10 @@ def _settings() -> tuple:
 
 
 def stored_jit(fun, *, keep: bool = True):
-    """`eqx.filter_jit(fun)`, whose traced programs are kept on disk while `use_directory`
-    names a directory (see the module docstring), and never with `keep=False`. Under a
-    trace (inside `jit`, `grad` or `vmap`) it is `eqx.filter_jit(fun)` alone.
+    """`eqx.filter_jit(fun)`, whose traced programs (and, on one CPU device, those XLA
+    compiled here) are kept on disk while `use_directory` names a directory (see the
+    module docstring), and never with `keep=False`. Under a trace (inside `jit`, `grad` or
+    `vmap`) it is `eqx.filter_jit(fun)` alone.
 
     Each program is compiled once per process and then called with its arguments' arrays
     alone, through `jax.jit`'s dispatch. A call looks it up by `_lookup` of its arguments
@@ -393,9 +501,16 @@ def stored_jit(fun, *, keep: bool = True):
         _count_compile()
         return _Program(flat, box["example"])
 
-    def stored(path, args, kwargs, leaves, treedef, static) -> _Program | None:
-        # The program at `path`, from disk, or traced and written there; None if
-        # jax.export refuses it.
+    def stored(path, args, kwargs, leaves, treedef, static) -> tuple[_Program, bool] | None:
+        # The program at `path` and whether it came compiled: from disk (its executable
+        # where this machine's is kept, else the traced program), or traced and written
+        # there. None if jax.export refuses it.
+        program = _load_executable(path) if _one_cpu() else None
+        if program is not None:
+            with _lock:
+                _counts["loaded"] += 1
+                _counts["executables"] += 1
+            return program, True
         program = _load(path)
         if program is not None:
             counted = "loaded"
@@ -409,7 +524,7 @@ def stored_jit(fun, *, keep: bool = True):
             counted = "stored"
         with _lock:
             _counts[counted] += 1
-        return program
+        return program, False
 
     def keyed(where, args, kwargs, leaves, treedef, static) -> _Program | None:
         # The stored program of these arguments (compiled in this process once), or None
@@ -418,17 +533,24 @@ def stored_jit(fun, *, keep: bool = True):
             key = _key(fun, args, kwargs)
         except _Unkeyable:
             return None
+        path = where / f"{key}.exported"
         with lock_for(key):  # one thread traces, writes and compiles; the others wait
             program = memo.get(key)
             if program is None:
-                program = stored(where / f"{key}.exported", args, kwargs, leaves, treedef, static)
-                if program is None:
+                found = stored(path, args, kwargs, leaves, treedef, static)
+                if found is None:
                     return None
+                program, compiled = found
+                if compiled:
+                    ready.add(key)
+                    _count_compile()
                 memo[key] = program
                 if len(memo) > _MEMO:
                     memo.popitem(last=False)
             if key not in ready:
-                program.call.lower(*leaves).compile()
+                compiled, fresh = _compile(program.call.lower(*leaves))
+                if fresh and _one_cpu():  # for the next process: neither lowered nor compiled
+                    _save_executable(path, compiled, program.example)
                 ready.add(key)
                 _count_compile()
         return program

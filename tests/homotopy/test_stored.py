@@ -1,6 +1,9 @@
 """Traced programs kept on disk (`_homotopy/_stored.py`): what goes into the key, what is
 never stored, and a damaged entry."""
 
+import os
+from pathlib import Path
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -88,14 +91,16 @@ def test_a_program_is_stored_loaded_and_a_damaged_entry_traced_again(store):
     x = jnp.arange(4.0)
     before = _stored.counts()
 
-    def counted():
+    def counted():  # whether an executable was kept too depends on JAX's cache: not here
         now = _stored.counts()
-        return {k: now[k] - before[k] for k in now}
+        return {k: now[k] - before[k] for k in ("loaded", "stored", "not_stored")}
 
     out = _stored.stored_jit(double)(x, scale=2.0)
     assert counted() == {"loaded": 0, "stored": 1, "not_stored": 0}
     assert out["n"] == 3 and np.array_equal(out["y"], 2 * np.arange(4.0))
-    (entry,) = store.iterdir()
+    (entry,) = store.glob("*.exported")
+    for executable in store.glob("*.executable"):
+        executable.unlink()  # so that the trace is what the next call loads
     again = _stored.stored_jit(double)(x + 1, scale=2.0)  # a new process's first call
     assert counted() == {"loaded": 1, "stored": 1, "not_stored": 0}
     assert np.array_equal(again["y"], 2 * np.arange(1.0, 5.0))
@@ -104,7 +109,54 @@ def test_a_program_is_stored_loaded_and_a_damaged_entry_traced_again(store):
     assert counted() == {"loaded": 1, "stored": 2, "not_stored": 0}
     assert np.array_equal(healed["y"], out["y"]) and entry.read_bytes() != b"not a program"
     _stored.stored_jit(double)(x, scale=3.0)  # another static value: another program
-    assert counted()["stored"] == 3 and len(list(store.iterdir())) == 2
+    assert counted()["stored"] == 3 and len(list(store.glob("*.exported"))) == 2
+
+
+def shifted(x, *, by):
+    return x + by
+
+
+@pytest.mark.skipif(not _stored._one_cpu(), reason="executables are kept on one CPU device")
+def test_a_program_compiled_here_is_kept_compiled_and_loaded_as_it_is(store):
+    # A constant no earlier run has compiled: XLA compiles the program here, not JAX's cache.
+    by = float(np.random.default_rng().integers(1, 2**50))
+    x = jnp.arange(4.0)
+    before = _stored.counts()
+
+    def counted():
+        now = _stored.counts()
+        return {k: now[k] - before[k] for k in now}
+
+    out = _stored.stored_jit(shifted)(x, by=by)
+    (executable,) = store.glob("*.executable")
+    (entry,) = store.glob("*.exported")
+    assert executable.name.startswith(entry.stem + "-")
+    compiled = _stored.compiled()
+    again = _stored.stored_jit(shifted)(x, by=by)  # a new process's first call
+    assert counted() == {"loaded": 1, "stored": 1, "not_stored": 0, "executables": 1}
+    assert _stored.compiled() == compiled + 1  # fetched, ready to run
+    assert np.array_equal(again, out) and np.array_equal(out, np.arange(4.0) + by)
+    # A damaged executable is removed, and the trace is loaded and compiled instead.
+    executable.write_bytes(b"not a program")
+    healed = _stored.stored_jit(shifted)(x + 1, by=by)
+    assert counted() == {"loaded": 2, "stored": 1, "not_stored": 0, "executables": 1}
+    assert np.array_equal(healed, out + 1)
+    assert not executable.exists() or executable.read_bytes() != b"not a program"
+
+
+def test_an_executable_is_named_for_its_machine_and_xla_flags(monkeypatch):
+    path = Path("store") / "abc.exported"
+    name = _stored._executable_path(path).name
+    assert name.startswith("abc-") and name.endswith(".executable")
+    flags = os.environ.get("XLA_FLAGS", "")
+    monkeypatch.setenv("XLA_FLAGS", f"{flags} --xla_cpu_enable_fast_math=true")
+    _stored._machine.cache_clear()
+    try:
+        assert _stored._executable_path(path).name != name
+    finally:
+        monkeypatch.undo()
+        _stored._machine.cache_clear()
+    assert _stored._executable_path(path).name == name
 
 
 def test_a_trace_of_the_packages_own_map_is_reused_with_this_calls_arrays():
