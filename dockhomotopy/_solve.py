@@ -21,7 +21,7 @@ from ._homotopy._batch import track_batch
 from ._homotopy._deprecated import warn_once
 from ._homotopy._endgame import polish
 from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
-from ._homotopy._lanes import on_blocks, pad_lanes
+from ._homotopy._lanes import on_blocks, padded
 from ._homotopy._linalg import AutoLinearSolver
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
@@ -146,9 +146,11 @@ def draw_anchors(problem, num_anchors: int, key, anchor_box=None) -> jax.Array:
     if callable(anchor_box):
         return jnp.asarray(anchor_box(key, num_anchors), jnp.float64)
     low, high = problem.default_anchor_box() if anchor_box is None else anchor_box
-    low = jnp.broadcast_to(jnp.asarray(low, jnp.float64), (problem.num_unknowns,))
-    high = jnp.broadcast_to(jnp.asarray(high, jnp.float64), (problem.num_unknowns,))
-    if not bool(jnp.all(high > low)):
+    # On the host: a box is a few numbers, and each eager JAX operation is a program to
+    # fetch in a fresh process. One program draws.
+    low = np.broadcast_to(np.asarray(low, np.float64), (problem.num_unknowns,))
+    high = np.broadcast_to(np.asarray(high, np.float64), (problem.num_unknowns,))
+    if not np.all(high > low):
         raise ValueError(f"anchor_box: need high > low everywhere, got {low} and {high}")
     return jax.random.uniform(key, (num_anchors, problem.num_unknowns), jnp.float64, low, high)
 
@@ -188,8 +190,10 @@ def _hessians_of(problem: AbstractProblem, ws, args):
     # of the last fill the rest): one program for up to 8 distinct roots, whatever their
     # number in this call (a sweep's betas differ in it).
     num = ws.shape[0]
-    out = _reduced_hessians(problem, pad_lanes(ws, num), args)
-    return None if out is None else out[:num]
+    ws = np.asarray(ws)  # padded on the host, as the rows are few: no eager programs
+    ws = np.concatenate([ws, np.repeat(ws[-1:], padded(num) - num, axis=0)])
+    out = _reduced_hessians(problem, ws, args)
+    return None if out is None else np.asarray(out)[:num]
 
 
 def _distinct_solutions(ws, verified, norms, verdict) -> list[Solution]:
@@ -220,8 +224,7 @@ def _classify(problem: AbstractProblem, solutions: list[Solution], args) -> None
     # The problem's optional second-order test, one compiled batch for all solutions.
     if not solutions:
         return
-    reps = jnp.asarray(np.stack([s.w for s in solutions]))
-    hessians = _hessians_of(problem, reps, args)
+    hessians = _hessians_of(problem, np.stack([s.w for s in solutions]), args)
     if hessians is None:
         return
     for s, h in zip(solutions, np.asarray(hessians)):

@@ -18,6 +18,7 @@ prints nothing but the JSON object. Every output uses the names of the output sc
 from __future__ import annotations
 
 import argparse
+import atexit
 import math
 import os
 import signal
@@ -27,6 +28,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import jax
 
@@ -788,5 +790,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         stop.close()
 
 
+def run(argv: Sequence[str] | None = None) -> NoReturn:
+    """The `dockhomotopy` program (its script, and `python -m dockhomotopy`): `main(argv)`,
+    then the process ends at once with its status. The exit handlers (`atexit`) run and the
+    standard streams are flushed; what is skipped is Python's teardown of its modules, which
+    after `import jax` takes about 0.45 s (`benchmarks/README.md`, "Session 24"). Every
+    output file is already closed: the command writes each whole before it returns. Under a
+    profiler or a tracer (cProfile, coverage, a debugger), which write their results at the
+    usual exit, and where the interpreter has no `atexit._run_exitfuncs`, it exits as usual.
+    """
+    code = main(argv)
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        raise SystemExit(code)
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if run_exit_handlers is None:
+        raise SystemExit(code)
+    run_exit_handlers()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (`| head`), a closed stream
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run()

@@ -281,6 +281,48 @@ def test_module_entry_point():
     assert result.stdout.startswith("dockhomotopy ")
 
 
+# A program that runs the command through `cli.run`, with an exit handler and a thread that
+# only Python's own exit waits for, each saying when it ran.
+RUN = textwrap.dedent(
+    """
+    import atexit, os, sys, threading, time
+    from dockhomotopy import cli
+
+    def late():
+        time.sleep(0.5)
+        os.write(1, b"waited for\\n")
+
+    threading.Thread(target=late).start()
+    atexit.register(lambda: print("exit handler"))  # buffered: flushed by run()
+    if sys.argv[1] == "profiled":
+        sys.setprofile(lambda *args: None)
+    cli.run(sys.argv[2:])
+    """
+)
+
+
+@pytest.mark.parametrize(
+    "mode, argv, code",
+    [
+        ("plain", ["--version"], 0),
+        ("plain", ["solve", "--anchors", "0"], 2),
+        ("profiled", ["--version"], 0),
+    ],
+)
+def test_the_program_ends_at_once_unless_profiled(mode, argv, code):
+    done = subprocess.run(
+        [sys.executable, "-c", RUN, mode, *argv], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == code, done.stderr
+    lines = done.stdout.splitlines()
+    assert "exit handler" in lines
+    assert ("waited for" in lines) == (mode == "profiled")
+    if code == 0:
+        assert lines[0].startswith("dockhomotopy ")
+    else:
+        assert "expected an integer >= 1" in done.stderr
+
+
 @pytest.mark.parametrize(
     "text, values",
     [

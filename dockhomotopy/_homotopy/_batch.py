@@ -263,6 +263,7 @@ def run_tiers(
     num = anchors.shape[0]
     anchors = pad_lanes(anchors, num)
     states = _start_jit(solver, homotopy, anchors, args)
+    _finish_jit.prefetch(solver, homotopy, anchors, args, states)  # while the pools run
     queue, count = np.arange(anchors.shape[0]), anchors.shape[0]
     width = min(padded(width), count)
     rounds = _FIRST_ROUNDS

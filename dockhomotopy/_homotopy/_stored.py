@@ -309,6 +309,21 @@ def code_key(*parts) -> str | None:
     return key
 
 
+def noted(key: str) -> bool:
+    """Whether `note(key)` was called for the program store named now (an earlier process's
+    note counts): a fact about the code that `code_key` gave `key`, such as a map that
+    passed its checks. False without a store."""
+    where = _directory[0]
+    return where is not None and (where / f"{key}.noted").is_file()
+
+
+def note(key: str) -> None:
+    """Keep `key` (see `noted`) in the program store named now; nothing without one."""
+    where = _directory[0]
+    if where is not None:
+        _write(where / f"{key}.noted", lambda: b"")
+
+
 def _example(tree):
     # The output's structure, picklable: arrays as their avals, the static rest as it is.
     return jax.tree_util.tree_map(
@@ -594,5 +609,23 @@ def stored_jit(fun, *, keep: bool = True):
                 _counts["not_stored"] += 1
         return jitted(*args, **kwargs) if program is None else program(arrays)
 
+    def prefetch(*args, **kwargs) -> None:
+        # The program of these arguments made ready (loaded, or traced and compiled) on a
+        # background thread, for a call that comes later; an error is left to that call.
+        def ready_it():
+            try:
+                arrays, lookup = _lookup((args, kwargs))
+                if any(isinstance(x, jax.core.Tracer) for x in arrays):
+                    return
+                if not keep:
+                    lookup = (*lookup[:3], (None, *lookup[3][1:]))
+                if known.get(lookup) is None:
+                    first(lookup, args, kwargs)
+            except Exception:
+                pass
+
+        threading.Thread(target=ready_it, daemon=True).start()
+
     call.jitted = jitted
+    call.prefetch = prefetch
     return call

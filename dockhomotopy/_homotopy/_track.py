@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from . import _stored
 from ._deprecated import warn_once
 from ._fresh import fresh as fresh_map
 from ._iterate import PER_CALL_OPTIONS, AbstractTracker, run_alone
@@ -139,7 +140,13 @@ def check_map(homotopy: AbstractHomotopy, a: Array, args: Any):
     key = _check_key(homotopy, n, args)
     if key is not None and key in _CHECKED:
         return
-    _check_map(homotopy, n, args)
+    # A map of code the program store's key sees passed in an earlier process: the same
+    # code, shapes and dtypes pass again.
+    stored = _stored.code_key("check_map", homotopy, n, args)
+    if stored is None or not _stored.noted(stored):
+        _check_map(homotopy, n, args)
+        if stored is not None:
+            _stored.note(stored)
     if key is not None:
         if len(_CHECKED) >= 256:
             _CHECKED.clear()

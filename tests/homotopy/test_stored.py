@@ -262,3 +262,27 @@ def test_a_program_dropped_from_the_lookup_is_compiled_again(directory, monkeypa
     assert _stored.compiled() - before == (2 if directory else 3)
     fun(jnp.arange(4.0), scale=2.0)  # kept now
     assert _stored.compiled() - before == (2 if directory else 3)
+
+
+def test_a_map_that_passed_its_checks_is_not_checked_again_in_a_later_process(store, monkeypatch):
+    from dockhomotopy._homotopy import _track
+
+    problem, args = dh.example1(45.0)
+    homotopy = dh.FixedPointHomotopy(problem.residual)
+    checked = []
+    real = _track._check_map
+    monkeypatch.setattr(_track, "_check_map", lambda *a: checked.append(a[1]) or real(*a))
+    monkeypatch.setattr(_track, "_CHECKED", {})  # a new process: nothing checked yet
+    _track.check_map(homotopy, jnp.zeros((2, 9)), args)
+    assert checked == [9] and len(list(store.glob("*.noted"))) == 1
+    monkeypatch.setattr(_track, "_CHECKED", {})
+    _track.check_map(homotopy, jnp.zeros((2, 9)), args)
+    assert checked == [9]  # the note of the first
+    # The user's map is checked in every process (its code is not in the key), and a map
+    # that fails its check is not noted.
+    users = dh.FixedPointHomotopy(lambda w, args: w[:2])
+    for _ in range(2):
+        monkeypatch.setattr(_track, "_CHECKED", {})
+        with pytest.raises(ValueError, match="shape"):
+            _track.check_map(users, jnp.zeros((2, 3)), None)
+    assert checked == [9, 3, 3] and len(list(store.glob("*.noted"))) == 1
