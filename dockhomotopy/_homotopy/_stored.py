@@ -609,9 +609,10 @@ def stored_jit(fun, *, keep: bool = True):
                 _counts["not_stored"] += 1
         return jitted(*args, **kwargs) if program is None else program(arrays)
 
-    def prefetch(*args, **kwargs) -> None:
+    def prefetch(*args, **kwargs) -> threading.Thread:
         # The program of these arguments made ready (loaded, or traced and compiled) on a
-        # background thread, for a call that comes later; an error is left to that call.
+        # background thread (returned, started), for a call that comes later; an error is
+        # left to that call.
         def ready_it():
             try:
                 arrays, lookup = _lookup((args, kwargs))
@@ -624,7 +625,9 @@ def stored_jit(fun, *, keep: bool = True):
             except Exception:
                 pass
 
-        threading.Thread(target=ready_it, daemon=True).start()
+        thread = threading.Thread(target=ready_it, daemon=True)
+        thread.start()
+        return thread
 
     call.jitted = jitted
     call.prefetch = prefetch

@@ -286,3 +286,22 @@ def test_a_map_that_passed_its_checks_is_not_checked_again_in_a_later_process(st
         with pytest.raises(ValueError, match="shape"):
             _track.check_map(users, jnp.zeros((2, 3)), None)
     assert checked == [9, 3, 3] and len(list(store.glob("*.noted"))) == 1
+
+
+def cubed(x):
+    if x.shape[0] == 5:
+        raise ValueError("no program for five")
+    return x**3
+
+
+def test_a_prefetched_program_is_ready_for_the_call_and_its_error_left_to_it(directory):
+    fun = _stored.stored_jit(cubed)
+    x = jnp.arange(3.0)
+    before = _stored.compiled()
+    fun.prefetch(x).join()
+    assert _stored.compiled() == before + 1
+    assert np.array_equal(fun(x), np.arange(3.0) ** 3)
+    assert _stored.compiled() == before + 1  # the call found it ready
+    fun.prefetch(jnp.zeros(5)).join()  # nothing raised here
+    with pytest.raises(ValueError, match="five"):
+        fun(jnp.zeros(5))
