@@ -3,6 +3,7 @@ free-floating base, as (problem, args)."""
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PyTree
@@ -20,18 +21,20 @@ from ._targets import LinearTarget
 
 
 def _args(r0, v) -> PyTree:
+    # Made from host numbers where they are: each eager JAX operation is a program to fetch.
     return {
         "r0": jnp.asarray(r0, dtype=jnp.float64),
         "v": jnp.asarray(v, dtype=jnp.float64),
-        "link_lengths": jnp.array([10.0, 10.0, 2.0]),
-        "C0": jnp.zeros(5),
+        "link_lengths": jnp.asarray(np.array([10.0, 10.0, 2.0])),
+        "C0": jnp.asarray(np.zeros(5)),
     }
 
 
 def example1_args(beta_deg=45.0) -> PyTree:
     """The parameters of Example 1: target (10t, 10 + 10t, β) (eq. 31), L = (10, 10, 2), C₀ = 0."""
-    beta = jnp.deg2rad(jnp.asarray(beta_deg, dtype=jnp.float64))
-    return _args(jnp.stack([0.0, 10.0, beta]), [10.0, 10.0, 0.0])
+    xp = jnp if isinstance(beta_deg, jax.core.Tracer) else np  # traced: under vmap or jit
+    beta = xp.deg2rad(xp.asarray(beta_deg, dtype=xp.float64))
+    return _args(xp.stack([0.0, 10.0, beta]), [10.0, 10.0, 0.0])
 
 
 def example1(beta_deg: float = 45.0, lagrangian=None) -> tuple[DockingProblem, PyTree]:

@@ -152,7 +152,12 @@ def draw_anchors(problem, num_anchors: int, key, anchor_box=None) -> jax.Array:
     high = np.broadcast_to(np.asarray(high, np.float64), (problem.num_unknowns,))
     if not np.all(high > low):
         raise ValueError(f"anchor_box: need high > low everywhere, got {low} and {high}")
-    return jax.random.uniform(key, (num_anchors, problem.num_unknowns), jnp.float64, low, high)
+    return _uniform(key, low, high, (num_anchors, problem.num_unknowns))
+
+
+@stored_jit
+def _uniform(key, low, high, shape: tuple[int, int]) -> jax.Array:
+    return jax.random.uniform(key, shape, jnp.float64, low, high)
 
 
 class _Verdict(eqx.Module):
