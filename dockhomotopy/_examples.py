@@ -20,13 +20,20 @@ from ._robots import FreeFloatingManipulator, PlanarManipulator
 from ._targets import LinearTarget
 
 
+def _f64(x) -> jax.Array:
+    # Host numbers are put on the device as they are: `jnp.asarray(x, float64)` would run
+    # a conversion, a program to fetch in a fresh process. Traced values keep jax.numpy.
+    if isinstance(x, jax.core.Tracer):
+        return jnp.asarray(x, dtype=jnp.float64)
+    return jax.device_put(np.asarray(x, dtype=np.float64))
+
+
 def _args(r0, v) -> PyTree:
-    # Made from host numbers where they are: each eager JAX operation is a program to fetch.
     return {
-        "r0": jnp.asarray(r0, dtype=jnp.float64),
-        "v": jnp.asarray(v, dtype=jnp.float64),
-        "link_lengths": jnp.asarray(np.array([10.0, 10.0, 2.0])),
-        "C0": jnp.asarray(np.zeros(5)),
+        "r0": _f64(r0),
+        "v": _f64(v),
+        "link_lengths": _f64([10.0, 10.0, 2.0]),
+        "C0": _f64(np.zeros(5)),
     }
 
 
