@@ -489,7 +489,12 @@ def stored_jit(fun, *, keep: bool = True):
 
     Host threads that call one program for the first time at once (`track_batch`'s
     `threads`) trace and compile it once: the first compiles it (`lower().compile()`,
-    which fills JAX's in-memory caches) while the others wait, and then all run it."""
+    which fills JAX's in-memory caches) while the others wait, and then all run it.
+
+    `stored_jit(fun).prefetch(*args, **kwargs)` makes the program of those arguments ready
+    on a background thread, for a call that follows (the end game's, while the pools run):
+    loading an executable releases the GIL. It returns the thread, or None where the
+    program is ready already."""
     jitted = eqx.filter_jit(fun)
     memo: OrderedDict[str, _Program] = OrderedDict()  # the newest `_MEMO` stored programs
     ready: set = set()  # the stored programs compiled in this process, by key
@@ -609,19 +614,24 @@ def stored_jit(fun, *, keep: bool = True):
                 _counts["not_stored"] += 1
         return jitted(*args, **kwargs) if program is None else program(arrays)
 
-    def prefetch(*args, **kwargs) -> threading.Thread:
+    def prefetch(*args, **kwargs) -> threading.Thread | None:
         # The program of these arguments made ready (loaded, or traced and compiled) on a
         # background thread (returned, started), for a call that comes later; an error is
-        # left to that call.
+        # left to that call. None where it is ready already, or cannot be looked up.
+        arrays, lookup = _lookup((args, kwargs))
+        if any(isinstance(x, jax.core.Tracer) for x in arrays):
+            return None
+        if not keep:
+            lookup = (*lookup[:3], (None, *lookup[3][1:]))
+        try:
+            if known.get(lookup) is not None:
+                return None
+        except TypeError:  # a leaf that cannot be hashed
+            return None
+
         def ready_it():
             try:
-                arrays, lookup = _lookup((args, kwargs))
-                if any(isinstance(x, jax.core.Tracer) for x in arrays):
-                    return
-                if not keep:
-                    lookup = (*lookup[:3], (None, *lookup[3][1:]))
-                if known.get(lookup) is None:
-                    first(lookup, args, kwargs)
+                first(lookup, args, kwargs)
             except Exception:
                 pass
 

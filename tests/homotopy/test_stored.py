@@ -302,6 +302,7 @@ def test_a_prefetched_program_is_ready_for_the_call_and_its_error_left_to_it(dir
     assert _stored.compiled() == before + 1
     assert np.array_equal(fun(x), np.arange(3.0) ** 3)
     assert _stored.compiled() == before + 1  # the call found it ready
+    assert fun.prefetch(x) is None  # ready: no thread
     fun.prefetch(jnp.zeros(5)).join()  # nothing raised here
     with pytest.raises(ValueError, match="five"):
         fun(jnp.zeros(5))
