@@ -106,21 +106,21 @@ def test_a_second_process_loads_every_program_from_the_cache(tmp_path):
     assert first["requests"] > 5
     # Every program compiled was stored: none calls back into Python, none was too quick.
     assert len(written) == first["requests"] - first["hits"]
-    # The tracker's three programs (start, a tier of the pool, finish) were kept as traced,
-    # the map a user's problem inside the package's homotopy (its fingerprint is in the
-    # key). The verification of the answers is not: its argument is the user's problem
+    # The tracker's three programs (start, a tier of the pool, finish) and the anchors'
+    # draw were kept as traced, the map a user's problem inside the package's homotopy (its
+    # fingerprint is in the key). The verification of the answers is not: its argument is the user's problem
     # class itself, code the key cannot see (`_homotopy/_stored.py`).
     # XLA compiled them in this process, so they were kept compiled too: one executable
     # beside each trace (`.exported`).
     assert first["programs_directory"] == str(cache / "programs")
-    assert first["programs"] == {"loaded": 0, "stored": 3, "not_stored": 1, "executables": 0}
+    assert first["programs"] == {"loaded": 0, "stored": 4, "not_stored": 1, "executables": 0}
     stems = sorted(p.split(".")[0] for p in traced if p.endswith(".exported"))
-    assert len(stems) == 3
+    assert len(stems) == 4
     assert sorted(p.split("-")[0] for p in traced if p.endswith(".executable")) == stems
     second = _child("solve", DOCKHOMOTOPY_CACHE_DIR=str(cache))
-    assert second["programs"] == {"loaded": 3, "stored": 0, "not_stored": 1, "executables": 3}
-    # The three executables were loaded as they are: JAX's cache was not asked for them.
-    assert second["requests"] == first["requests"] - 3
+    assert second["programs"] == {"loaded": 4, "stored": 0, "not_stored": 1, "executables": 4}
+    # The four executables were loaded as they are: JAX's cache was not asked for them.
+    assert second["requests"] == first["requests"] - 4
     assert second["hits"] == second["requests"]  # nothing compiled again
     assert entries(cache) == written and entries(cache / "programs") == traced
     assert second["results"] == first["results"]
@@ -132,7 +132,7 @@ def test_a_second_process_loads_every_program_from_the_cache(tmp_path):
         if name.endswith(".executable"):
             (cache / "programs" / name).unlink()
     third = _child("solve", DOCKHOMOTOPY_CACHE_DIR=str(cache))
-    assert third["programs"] == {"loaded": 3, "stored": 0, "not_stored": 1, "executables": 0}
+    assert third["programs"] == {"loaded": 4, "stored": 0, "not_stored": 1, "executables": 0}
     assert third["hits"] == third["requests"] == first["requests"]
     assert entries(cache / "programs") == [f"{stem}.exported" for stem in stems]
     assert third["results"] == first["results"]
