@@ -108,8 +108,8 @@ def test_a_second_process_loads_every_program_from_the_cache(tmp_path):
     assert len(written) == first["requests"] - first["hits"]
     # The tracker's three programs (start, a tier of the pool, finish) and the anchors'
     # draw were kept as traced, the map a user's problem inside the package's homotopy (its
-    # fingerprint is in the key). The verification of the answers is not: its argument is the user's problem
-    # class itself, code the key cannot see (`_homotopy/_stored.py`).
+    # fingerprint is in the key). The verification of the answers is not: its argument is
+    # the user's problem class itself, code the key cannot see (`_homotopy/_stored.py`).
     # XLA compiled them in this process, so they were kept compiled too: one executable
     # beside each trace (`.exported`).
     assert first["programs_directory"] == str(cache / "programs")
