@@ -560,8 +560,8 @@ def stored_jit(fun, *, keep: bool = True):
                 found = stored(path, args, kwargs, leaves, treedef, static)
                 if found is None:
                     return None
-                program, compiled = found
-                if compiled:
+                program, loaded_compiled = found
+                if loaded_compiled:
                     ready.add(key)
                     _count_compile()
                 memo[key] = program
@@ -595,16 +595,24 @@ def stored_jit(fun, *, keep: bool = True):
                         known.popitem(last=False)
         return entry
 
-    @functools.wraps(fun)
-    def call(*args, **kwargs):
+    def find(args, kwargs) -> tuple[list, tuple | None, tuple | None]:
+        # A call's arrays, its lookup key and its `known` entry (None: not met yet). The key
+        # is None for equinox's own path: under a trace (the call is part of the caller's
+        # program), or with a leaf that cannot be hashed.
         arrays, lookup = _lookup((args, kwargs))
         if any(isinstance(x, jax.core.Tracer) for x in arrays):
-            return jitted(*args, **kwargs)  # under a trace: part of the caller's program
+            return arrays, None, None
         if not keep:  # as if no directory were named
             lookup = (*lookup[:3], (None, *lookup[3][1:]))
         try:
-            entry = known.get(lookup)
-        except TypeError:  # a leaf that cannot be hashed: equinox's own path
+            return arrays, lookup, known.get(lookup)
+        except TypeError:
+            return arrays, None, None
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        arrays, lookup, entry = find(args, kwargs)
+        if lookup is None:
             return jitted(*args, **kwargs)
         if entry is None:
             entry = first(lookup, args, kwargs)
@@ -617,16 +625,9 @@ def stored_jit(fun, *, keep: bool = True):
     def prefetch(*args, **kwargs) -> threading.Thread | None:
         # The program of these arguments made ready (loaded, or traced and compiled) on a
         # background thread (returned, started), for a call that comes later; an error is
-        # left to that call. None where it is ready already, or cannot be looked up.
-        arrays, lookup = _lookup((args, kwargs))
-        if any(isinstance(x, jax.core.Tracer) for x in arrays):
-            return None
-        if not keep:
-            lookup = (*lookup[:3], (None, *lookup[3][1:]))
-        try:
-            if known.get(lookup) is not None:
-                return None
-        except TypeError:  # a leaf that cannot be hashed
+        # left to that call. None where it is ready already, or is equinox's to make.
+        _, lookup, entry = find(args, kwargs)
+        if lookup is None or entry is not None:
             return None
 
         def ready_it():
