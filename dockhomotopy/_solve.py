@@ -21,7 +21,7 @@ from ._homotopy._batch import track_batch
 from ._homotopy._deprecated import warn_once
 from ._homotopy._endgame import polish
 from ._homotopy._iterate import PER_CALL_OPTIONS, AbstractTracker
-from ._homotopy._lanes import on_blocks, padded
+from ._homotopy._lanes import on_blocks, pad_lanes
 from ._homotopy._linalg import AutoLinearSolver
 from ._homotopy._maps import FixedPointHomotopy
 from ._homotopy._normal_flow import NormalFlow
@@ -195,9 +195,8 @@ def _hessians_of(problem: AbstractProblem, ws, args):
     # of the last fill the rest): one program for up to 8 distinct roots, whatever their
     # number in this call (a sweep's betas differ in it).
     num = ws.shape[0]
-    ws = np.asarray(ws)  # padded on the host, as the rows are few: no eager programs
-    ws = np.concatenate([ws, np.repeat(ws[-1:], padded(num) - num, axis=0)])
-    out = _reduced_hessians(problem, ws, args)
+    # Padded on the host, as the rows are few: no eager programs.
+    out = _reduced_hessians(problem, pad_lanes(np.asarray(ws), num), args)
     return None if out is None else np.asarray(out)[:num]
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 # Every vectorised program of the tracker runs a multiple of this many lanes (copies of
 # the last lane fill the rest), a lone `track` too: XLA's CPU backend compiles a lane
@@ -23,13 +24,17 @@ def padded(num: int) -> int:
 
 def pad_lanes(tree, num: int):
     """`tree` (a leading lane axis of length `num` on every leaf) padded to `padded(num)`
-    lanes with copies of its last lane."""
+    lanes with copies of its last lane. A NumPy leaf is padded with NumPy, on the host (no
+    eager program to fetch); any other with jax.numpy."""
     extra = padded(num) - num
     if extra == 0:
         return tree
-    return jax.tree_util.tree_map(
-        lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), tree
-    )
+
+    def pad(x):
+        xp = np if isinstance(x, np.ndarray) else jnp
+        return xp.concatenate([x, xp.repeat(x[-1:], extra, axis=0)])
+
+    return jax.tree_util.tree_map(pad, tree)
 
 
 def on_lanes(fn, *xs):

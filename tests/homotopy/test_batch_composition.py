@@ -120,3 +120,17 @@ def test_any_lane_keeps_a_cond_under_vmap():
     jaxpr = jax.make_jaxpr(jax.vmap(fn, (0, None)))(x, 2.5)
     primitives = [e.primitive.name for e in jaxpr.jaxpr.eqns]
     assert "cond" in primitives and "reduce_or" in primitives
+
+
+def test_lanes_are_padded_with_copies_of_the_last_on_the_host_or_the_device():
+    from dockhomotopy._homotopy._lanes import pad_lanes
+
+    rows = np.arange(30.0).reshape(10, 3)
+    for x in (rows, jnp.asarray(rows)):
+        out = pad_lanes({"x": x}, 10)["x"]
+        assert isinstance(out, type(x)) and out.shape == (16, 3)  # NumPy stays on the host
+        assert np.array_equal(out[:10], rows) and np.array_equal(
+            out[10:], np.tile(rows[-1], (6, 1))
+        )
+    eight = rows[:8]
+    assert pad_lanes(eight, 8) is eight  # a multiple of the lanes already
