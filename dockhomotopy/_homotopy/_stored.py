@@ -20,6 +20,12 @@ JAX's compile cache supplied loads, when serialized again, without some of its f
 Programs on several devices keep to the trace and JAX's cache (an executable is bound to
 its device).
 
+Processes that need one program at once (`track_batch`'s worker processes, each with its
+share of the same batch; two commands started together) make it once: one process of the
+machine at a time holds a lock on the program's key while it traces, exports and compiles
+it, and another waits for it and then loads what it kept (`_one_process`). This saves the
+machine's cores, not the waiting: the waiter would have taken as long to compile it.
+
 The key is a digest of everything the trace depends on:
 
 - the program (the function's module and qualified name), the text of every module of this
@@ -59,6 +65,7 @@ import platform
 import sys
 import tempfile
 import threading
+import time
 import types
 from collections import OrderedDict
 from pathlib import Path
@@ -76,6 +83,8 @@ _MEMO = 64  # stored programs of one function kept in memory
 # Programs of one function that calls find by their lookup, the newest 1024: one dropped
 # is traced and compiled again when met again.
 _KNOWN = 1024
+# The longest a process waits for another that makes the same program (`_one_process`).
+_LOCK_WAIT = 600.0
 
 _lock = threading.Lock()
 _directory: list[Path | None] = [None]
@@ -428,6 +437,50 @@ def _save_executable(path: Path, compiled, example) -> None:
     _write(_executable_path(path), blob)
 
 
+@contextlib.contextmanager
+def _one_process(path: Path):
+    # Holds `path`'s `.lock` file, which one process of the machine holds at a time, for as
+    # long as it makes the program at `path` (trace, export, compile): another process that
+    # needs the same program waits for it, then loads what it kept, instead of compiling it
+    # a second time alongside. The lock goes with its holder, even one that is killed.
+    # Waits at most `_LOCK_WAIT` seconds (then makes the program itself); without `fcntl`
+    # (Windows) or a store that cannot hold the file, it takes no lock.
+    where = path.with_suffix(".lock")
+    held = None
+    try:
+        import fcntl
+
+        end = time.monotonic() + _LOCK_WAIT
+        while held is None:
+            where.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(where, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                if time.monotonic() > end:
+                    break
+                time.sleep(0.02)
+                continue
+            try:
+                current = os.stat(where).st_ino
+            except FileNotFoundError:
+                current = None
+            if current == os.fstat(fd).st_ino:
+                held = fd
+            else:  # its holder removed the file after making the program: take the new one
+                os.close(fd)
+    except (ImportError, OSError):
+        pass
+    try:
+        yield
+    finally:
+        if held is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(where)  # before the release: a waiter then sees another inode
+            os.close(held)
+
+
 def _write(path: Path, blob) -> None:
     try:
         data = blob()
@@ -556,23 +609,31 @@ def stored_jit(fun, *, keep: bool = True):
         path = where / f"{key}.exported"
         with lock_for(key):  # one thread traces, writes and compiles; the others wait
             program = memo.get(key)
-            if program is None:
-                found = stored(path, args, kwargs, leaves, treedef, static)
-                if found is None:
-                    return None
-                program, loaded_compiled = found
-                if loaded_compiled:
-                    ready.add(key)
-                    _count_compile()
-                memo[key] = program
-                if len(memo) > _MEMO:
-                    memo.popitem(last=False)
-            if key not in ready:
-                compiled, fresh = _compile(program.call.lower(*leaves))
-                if fresh and _one_cpu():  # for the next process: neither lowered nor compiled
-                    _save_executable(path, compiled, program.example)
+            if program is not None and key in ready:
+                return program
+            with _one_process(path):  # and one process of the machine
+                return make(path, key, args, kwargs, leaves, treedef, static)
+
+    def make(path, key, args, kwargs, leaves, treedef, static) -> _Program | None:
+        # `keyed`'s program, loaded or made, and compiled in this process.
+        program = memo.get(key)
+        if program is None:
+            found = stored(path, args, kwargs, leaves, treedef, static)
+            if found is None:
+                return None
+            program, loaded_compiled = found
+            if loaded_compiled:
                 ready.add(key)
                 _count_compile()
+            memo[key] = program
+            if len(memo) > _MEMO:
+                memo.popitem(last=False)
+        if key not in ready:
+            compiled, fresh = _compile(program.call.lower(*leaves))
+            if fresh and _one_cpu():  # for the next process: neither lowered nor compiled
+                _save_executable(path, compiled, program.example)
+            ready.add(key)
+            _count_compile()
         return program
 
     def first(lookup, args, kwargs):

@@ -306,3 +306,97 @@ def test_a_prefetched_program_is_ready_for_the_call_and_its_error_left_to_it(dir
     fun.prefetch(jnp.zeros(5)).join()  # nothing raised here
     with pytest.raises(ValueError, match="five"):
         fun(jnp.zeros(5))
+
+
+def test_one_process_at_a_time_makes_a_program_and_a_waiter_gives_up_in_time(tmp_path, monkeypatch):
+    # `_one_process` is a lock of the machine (an fcntl lock on a file): a second holder,
+    # even in this process, waits for the first; its file is gone once it is released; and
+    # a waiter stops waiting after `_LOCK_WAIT` seconds.
+    pytest.importorskip("fcntl")
+    import threading
+    import time
+
+    path = tmp_path / "key.exported"
+    lock = tmp_path / "key.lock"
+    entered = []
+
+    def second():
+        with _stored._one_process(path):
+            entered.append(time.monotonic())
+
+    with _stored._one_process(path):
+        assert lock.exists()
+        waiter = threading.Thread(target=second)
+        waiter.start()
+        time.sleep(0.5)
+        assert entered == [] and waiter.is_alive()  # waiting
+        released = time.monotonic()
+    waiter.join(timeout=10)
+    assert len(entered) == 1 and entered[0] >= released
+    assert not lock.exists()
+    monkeypatch.setattr(_stored, "_LOCK_WAIT", 0.3)
+    with _stored._one_process(path):
+        start = time.monotonic()
+        second()  # gives up after 0.3 s, and runs without the lock
+        assert 0.25 < entered[1] - start < 5
+    assert not lock.exists()
+
+
+# Two processes on one store, let go at the same moment. Tracing `slow_shift` takes a second
+# (a sleep, at trace time only), so they need its program at once; each prints its counts.
+RACE = """
+import sys, time
+from pathlib import Path
+import jax
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp
+from dockhomotopy._homotopy import _stored
+from tests.homotopy.test_stored import slow_shift
+_stored.use_directory(Path(sys.argv[1]))
+program = _stored.stored_jit(slow_shift)
+x = jnp.arange(3.0)
+print("ready", flush=True)
+sys.stdin.readline()
+assert program(x, by=2.0).tolist() == [2.0, 3.0, 4.0]
+print(_stored.counts()["stored"], _stored.counts()["executables"], flush=True)
+"""
+
+
+def slow_shift(x, *, by):
+    import time
+
+    time.sleep(1.0)
+    return x + by
+
+
+@pytest.mark.skipif(not _stored._one_cpu(), reason="executables are kept on one CPU device")
+def test_two_processes_that_need_one_program_at_once_compile_it_once(tmp_path):
+    # Without the machine's lock both would trace and compile it (both `stored`); with it,
+    # one makes it and the other, having waited, loads it compiled.
+    pytest.importorskip("fcntl")
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    children = [
+        subprocess.Popen(
+            [sys.executable, "-c", RACE, str(tmp_path)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=root,
+            env=env,
+        )
+        for _ in range(2)
+    ]
+    for child in children:
+        assert child.stdout.readline().strip() == "ready"
+    for child in children:
+        child.stdin.write("go\n")
+        child.stdin.flush()
+    outs = sorted(child.communicate(timeout=300)[0].split() for child in children)
+    assert [child.returncode for child in children] == [0, 0]
+    assert outs == [["0", "1"], ["1", "0"]]  # one loaded the executable, one stored it
+    assert len(list(tmp_path.glob("*.executable"))) == 1
+    assert list(tmp_path.glob("*.lock")) == []
