@@ -19,6 +19,10 @@ pytestmark = pytest.mark.xdist_group("workers")
 
 @pytest.fixture(scope="module")
 def example1():
+    # The compile cache and program store on from the first pool, as `solve` turns them on:
+    # every pool of the module is started with the same settings, and the workers of one
+    # pool, which need each program at once, make it once (`_stored._one_process`).
+    dh.use_compile_cache()
     problem, args = dh.example1()
     anchors = dh.draw_anchors(problem, 128, jax.random.PRNGKey(4))
     here = dh.track_batch(problem.residual, anchors, args, threads=1, workers=0)
@@ -76,8 +80,7 @@ def test_workers_give_every_anchor_its_answer_on_one_thread_bitwise(example1):
     # Progress from the workers reaches the caller, summed over the shares.
     done = [d for d, _ in calls]
     assert done == sorted(done) and calls[-1] == (128, 128)
-    # The solve layer passes `workers` on: the same report as on one thread. (`solve`
-    # turns the compile cache on, so its workers are a new pool, with those settings.)
+    # The solve layer passes `workers` on: the same report as on one thread.
     a = dh.solve(problem, args, anchors=anchors, workers=2, threads=None, classify=False)
     b = dh.solve(problem, args, anchors=anchors, workers=0, threads=1, classify=False)
     assert a.to_json() == b.to_json() and _workers._state["pool"].served >= 1
