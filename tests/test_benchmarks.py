@@ -104,7 +104,14 @@ def _run(script, tmp_path, *extra):
     return done.stdout
 
 
+# The quick runs of bench_compare and bench_scaling compile two of the same programs (Example
+# 1 from 8 anchors): one after the other, on one xdist worker, the second loads them from
+# JAX's cache instead of compiling them at the same time as the first.
+EXAMPLE1_QUICK = pytest.mark.xdist_group("bench-example1-quick")
+
+
 @pytest.mark.slow
+@EXAMPLE1_QUICK
 def test_bench_compare_quick(tmp_path):
     # Example 1 only: each further problem is a tracker to compile in two processes (about
     # a minute of the suite); its rows are made by the same functions as Example 1's.
@@ -145,6 +152,7 @@ def test_bench_compare_quick(tmp_path):
 
 
 @pytest.mark.slow
+@EXAMPLE1_QUICK
 def test_bench_scaling_quick(tmp_path):
     _run("bench_scaling.py", tmp_path)
     payload = json.loads((tmp_path / "scaling_quick.json").read_text())

@@ -451,25 +451,19 @@ def _one_process(path: Path):
         import fcntl
 
         end = time.monotonic() + _LOCK_WAIT
-        while held is None:
-            where.parent.mkdir(parents=True, exist_ok=True)
+        where.parent.mkdir(parents=True, exist_ok=True)
+        while held is None and time.monotonic() <= end:
             fd = os.open(where, os.O_RDWR | os.O_CREAT, 0o644)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                # The file its holder removed on release is not the lock: open the new one.
+                if _inode(where) == os.fstat(fd).st_ino:
+                    held = fd
             except BlockingIOError:
-                os.close(fd)
-                if time.monotonic() > end:
-                    break
                 time.sleep(0.02)
-                continue
-            try:
-                current = os.stat(where).st_ino
-            except FileNotFoundError:
-                current = None
-            if current == os.fstat(fd).st_ino:
-                held = fd
-            else:  # its holder removed the file after making the program: take the new one
-                os.close(fd)
+            finally:
+                if held is None:
+                    os.close(fd)
     except (ImportError, OSError):
         pass
     try:
@@ -479,6 +473,13 @@ def _one_process(path: Path):
             with contextlib.suppress(OSError):
                 os.unlink(where)  # before the release: a waiter then sees another inode
             os.close(held)
+
+
+def _inode(path: Path) -> int | None:
+    try:
+        return os.stat(path).st_ino
+    except FileNotFoundError:
+        return None
 
 
 def _write(path: Path, blob) -> None:

@@ -378,10 +378,12 @@ def test_two_processes_that_need_one_program_at_once_compile_it_once(tmp_path):
     import sys
 
     root = Path(__file__).resolve().parents[2]
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    # A JAX cache of their own: a program that an earlier run left in the suite's cache
+    # would come from there, and such a program is not kept compiled.
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax"))
     children = [
         subprocess.Popen(
-            [sys.executable, "-c", RACE, str(tmp_path)],
+            [sys.executable, "-c", RACE, str(tmp_path / "programs")],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -398,5 +400,5 @@ def test_two_processes_that_need_one_program_at_once_compile_it_once(tmp_path):
     outs = sorted(child.communicate(timeout=300)[0].split() for child in children)
     assert [child.returncode for child in children] == [0, 0]
     assert outs == [["0", "1"], ["1", "0"]]  # one loaded the executable, one stored it
-    assert len(list(tmp_path.glob("*.executable"))) == 1
-    assert list(tmp_path.glob("*.lock")) == []
+    assert len(list((tmp_path / "programs").glob("*.executable"))) == 1
+    assert list((tmp_path / "programs").glob("*.lock")) == []
