@@ -24,7 +24,8 @@ Processes that need one program at once (`track_batch`'s worker processes, each 
 share of the same batch; two commands started together) make it once: one process of the
 machine at a time holds a lock on the program's key while it traces, exports and compiles
 it, and another waits for it and then loads what it kept (`_one_process`). This saves the
-machine's cores, not the waiting: the waiter would have taken as long to compile it.
+machine's cores, not the waiting: the waiter would have taken as long to compile it. A
+program that is kept compiled already is loaded without the lock.
 
 The key is a digest of everything the trace depends on:
 
@@ -575,16 +576,27 @@ def stored_jit(fun, *, keep: bool = True):
         _count_compile()
         return _Program(flat, box["example"])
 
-    def stored(path, args, kwargs, leaves, treedef, static) -> tuple[_Program, bool] | None:
-        # The program at `path` and whether it came compiled: from disk (its executable
-        # where this machine's is kept, else the traced program), or traced and written
-        # there. None if jax.export refuses it.
+    def remember(key, program) -> None:
+        memo[key] = program
+        if len(memo) > _MEMO:
+            memo.popitem(last=False)
+
+    def kept_compiled(path, key) -> _Program | None:
+        # The program at `path` as this machine keeps it compiled, loaded and ready to call;
+        # None where there is none (another machine's, or not made yet).
         program = _load_executable(path) if _one_cpu() else None
         if program is not None:
             with _lock:
                 _counts["loaded"] += 1
                 _counts["executables"] += 1
-            return program, True
+            remember(key, program)
+            ready.add(key)
+            _count_compile()
+        return program
+
+    def stored(path, leaves, treedef, static) -> _Program | None:
+        # The traced program at `path`, from disk or traced and written there; None if
+        # jax.export refuses it.
         program = _load(path)
         if program is not None:
             counted = "loaded"
@@ -598,7 +610,7 @@ def stored_jit(fun, *, keep: bool = True):
             counted = "stored"
         with _lock:
             _counts[counted] += 1
-        return program, False
+        return program
 
     def keyed(where, args, kwargs, leaves, treedef, static) -> _Program | None:
         # The stored program of these arguments (compiled in this process once), or None
@@ -612,23 +624,25 @@ def stored_jit(fun, *, keep: bool = True):
             program = memo.get(key)
             if program is not None and key in ready:
                 return program
-            with _one_process(path):  # and one process of the machine
-                return make(path, key, args, kwargs, leaves, treedef, static)
+            if program is None:  # a program kept compiled is loaded without the lock
+                program = kept_compiled(path, key)
+                if program is not None:
+                    return program
+            with _one_process(path):  # a program to make: one process of the machine
+                return make(path, key, leaves, treedef, static)
 
-    def make(path, key, args, kwargs, leaves, treedef, static) -> _Program | None:
-        # `keyed`'s program, loaded or made, and compiled in this process.
+    def make(path, key, leaves, treedef, static) -> _Program | None:
+        # `keyed`'s program, made ready in this process: kept compiled by the process this
+        # one waited for, else loaded or traced, then compiled.
         program = memo.get(key)
         if program is None:
-            found = stored(path, args, kwargs, leaves, treedef, static)
-            if found is None:
+            program = kept_compiled(path, key)
+            if program is not None:
+                return program
+            program = stored(path, leaves, treedef, static)
+            if program is None:
                 return None
-            program, loaded_compiled = found
-            if loaded_compiled:
-                ready.add(key)
-                _count_compile()
-            memo[key] = program
-            if len(memo) > _MEMO:
-                memo.popitem(last=False)
+            remember(key, program)
         if key not in ready:
             compiled, fresh = _compile(program.call.lower(*leaves))
             if fresh and _one_cpu():  # for the next process: neither lowered nor compiled

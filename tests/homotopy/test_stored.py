@@ -117,7 +117,7 @@ def shifted(x, *, by):
 
 
 @pytest.mark.skipif(not _stored._one_cpu(), reason="executables are kept on one CPU device")
-def test_a_program_compiled_here_is_kept_compiled_and_loaded_as_it_is(store):
+def test_a_program_compiled_here_is_kept_compiled_and_loaded_as_it_is(store, monkeypatch):
     # A constant no earlier run has compiled: XLA compiles the program here, not JAX's cache.
     by = float(np.random.default_rng().integers(1, 2**50))
     x = jnp.arange(4.0)
@@ -132,7 +132,13 @@ def test_a_program_compiled_here_is_kept_compiled_and_loaded_as_it_is(store):
     (entry,) = store.glob("*.exported")
     assert executable.name.startswith(entry.stem + "-")
     compiled = _stored.compiled()
-    again = _stored.stored_jit(shifted)(x, by=by)  # a new process's first call
+
+    def no_lock(path):
+        raise AssertionError("a program kept compiled took the machine's lock")
+
+    with monkeypatch.context() as patched:  # loading it makes nothing: no lock is taken
+        patched.setattr(_stored, "_one_process", no_lock)
+        again = _stored.stored_jit(shifted)(x, by=by)  # a new process's first call
     assert counted() == {"loaded": 1, "stored": 1, "not_stored": 0, "executables": 1}
     assert _stored.compiled() == compiled + 1  # fetched, ready to run
     assert np.array_equal(again, out) and np.array_equal(out, np.arange(4.0) + by)
